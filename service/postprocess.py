@@ -1,0 +1,115 @@
+"""Postprocessing shared by evaluation and serving: network maps -> ranked pixel grasps.
+
+Q is smoothed with a Gaussian (GG-CNN's post-processing), grasps are local maxima of the smoothed Q, ranked,
+thinned by non-maximum suppression, and decoded: angle = 0.5 * atan2(sin 2phi, cos 2phi) wrapped to
+[-pi/2, pi/2), width_px = width_map * width_scale_px. Coordinates stay in the pixel space of the maps (model
+input pixels); mapping back to the frame is the caller's job (`Crop.model_to_frame`). No FastAPI, onnxruntime
+or torch here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PostprocessConfig:
+    """Every constant of the maps -> grasps decoding; recorded in the model manifest."""
+
+    q_sigma: float = 2.0
+    angle_sigma: float = 2.0
+    width_sigma: float = 1.0
+    nms_radius_px: int = 10  # in map pixels: two grasps closer than this are one grasp
+    width_scale_px: float = 150.0  # the width map is width_px / 150 (paper)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> PostprocessConfig:
+        return cls(**data)
+
+
+@dataclass(frozen=True)
+class PixelGrasp:
+    """A grasp in the pixel space of the maps: centre (u, v), closing-axis angle, opening, quality."""
+
+    u: float
+    v: float
+    angle: float
+    width_px: float
+    quality: float
+
+
+def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
+    """Wrap to [-pi/2, pi/2): a grasp and the same grasp turned by pi are one grasp."""
+    return (np.asarray(angle) + math.pi / 2) % math.pi - math.pi / 2 if isinstance(angle, np.ndarray) else (
+        (angle + math.pi / 2) % math.pi - math.pi / 2
+    )
+
+
+def _blur(image: np.ndarray, sigma: float) -> np.ndarray:
+    if sigma <= 0:
+        return image
+    return cv2.GaussianBlur(image, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
+
+
+def smooth_maps(
+    q: np.ndarray, cos2: np.ndarray, sin2: np.ndarray, width: np.ndarray, cfg: PostprocessConfig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Smoothed Q, angle map in radians and width map in pixels, from the raw H x W network maps."""
+    q_s = _blur(np.asarray(q, dtype=np.float32), cfg.q_sigma)
+    c = _blur(np.asarray(cos2, dtype=np.float32), cfg.angle_sigma)
+    s = _blur(np.asarray(sin2, dtype=np.float32), cfg.angle_sigma)
+    angle = wrap_angle(0.5 * np.arctan2(s, c))
+    width_px = _blur(np.asarray(width, dtype=np.float32), cfg.width_sigma) * cfg.width_scale_px
+    return q_s, angle.astype(np.float32), width_px
+
+
+def find_peaks(q: np.ndarray, top_k: int, min_quality: float, nms_radius_px: int) -> list[tuple[int, int]]:
+    """(row, col) of up to top_k local maxima of q, best first, no two closer than nms_radius_px."""
+    if top_k == 1:
+        row, col = np.unravel_index(int(np.argmax(q)), q.shape)
+        return [(int(row), int(col))] if q[row, col] >= min_quality else []
+    size = 2 * max(1, nms_radius_px) + 1
+    kernel = np.ones((size, size), np.uint8)
+    local_max = (q >= cv2.dilate(q, kernel)) & (q > cv2.erode(q, kernel))  # a flat plateau is no peak
+    rows, cols = np.nonzero(local_max & (q >= min_quality))
+    order = np.argsort(-q[rows, cols], kind="stable")
+    kept: list[tuple[int, int]] = []
+    r2 = nms_radius_px**2
+    for i in order:
+        r, c = int(rows[i]), int(cols[i])
+        if all((r - kr) ** 2 + (c - kc) ** 2 > r2 for kr, kc in kept):
+            kept.append((r, c))
+            if len(kept) == top_k:
+                break
+    return kept
+
+
+def decode_grasps(
+    q: np.ndarray,
+    cos2: np.ndarray,
+    sin2: np.ndarray,
+    width: np.ndarray,
+    cfg: PostprocessConfig,
+    top_k: int = 1,
+    min_quality: float = 0.0,
+) -> list[PixelGrasp]:
+    """Best grasps first. Quality is the smoothed Q at the peak, clipped to [0, 1]."""
+    q_s, angle, width_px = smooth_maps(q, cos2, sin2, width, cfg)
+    peaks = find_peaks(q_s, top_k, min_quality, cfg.nms_radius_px)
+    return [
+        PixelGrasp(
+            u=float(c),
+            v=float(r),
+            angle=float(angle[r, c]),
+            width_px=float(max(width_px[r, c], 0.0)),
+            quality=float(np.clip(q_s[r, c], 0.0, 1.0)),
+        )
+        for r, c in peaks
+    ]

@@ -1,0 +1,63 @@
+"""Decoding maps into grasps: peaks of smoothed Q, NMS, angle and width decoding."""
+
+import math
+
+import numpy as np
+import pytest
+
+from service.postprocess import PostprocessConfig, decode_grasps, wrap_angle
+
+CFG = PostprocessConfig()
+
+
+def maps(peaks: list[tuple[int, int, float]], angle: float = 0.3, width_px: float = 60.0):
+    q = np.zeros((304, 304), np.float32)
+    yy, xx = np.mgrid[:304, :304]
+    for r, c, amp in peaks:
+        q = np.maximum(q, amp * np.exp(-((yy - r) ** 2 + (xx - c) ** 2) / (2 * 4.0**2)).astype(np.float32))
+    cos2 = np.full_like(q, math.cos(2 * angle))
+    sin2 = np.full_like(q, math.sin(2 * angle))
+    width = np.full_like(q, width_px / 150.0)
+    return q, cos2, sin2, width
+
+
+def test_best_grasp_is_the_highest_peak():
+    (g,) = decode_grasps(*maps([(100, 150, 0.9), (200, 50, 0.7)]), CFG)
+    assert (g.u, g.v) == (150, 100)
+    assert g.angle == pytest.approx(0.3, abs=1e-4)
+    assert g.width_px == pytest.approx(60.0, rel=1e-3)
+    assert 0.5 < g.quality <= 1.0
+
+
+def test_top_k_is_ranked_and_suppresses_neighbours():
+    grasps = decode_grasps(*maps([(100, 150, 0.9), (104, 152, 0.85), (200, 50, 0.7)]), CFG, top_k=3)
+    qualities = [g.quality for g in grasps]
+    assert qualities == sorted(qualities, reverse=True)
+    centres = [(g.v, g.u) for g in grasps]
+    for i, a in enumerate(centres):
+        for b in centres[i + 1 :]:
+            assert math.dist(a, b) > CFG.nms_radius_px
+
+
+def test_min_quality_drops_weak_grasps():
+    assert decode_grasps(*maps([(100, 150, 0.2)]), CFG, top_k=1, min_quality=0.5) == []
+    assert len(decode_grasps(*maps([(100, 150, 0.2), (50, 50, 0.9)]), CFG, top_k=5, min_quality=0.5)) == 1
+
+
+def test_flat_map_gives_no_peaks_beyond_the_best():
+    q = np.zeros((304, 304), np.float32)
+    assert decode_grasps(q, q, q, q, CFG, top_k=5) == []
+
+
+@pytest.mark.parametrize("angle", [-1.5, -0.7, 0.0, 0.4, 1.2, 1.5])
+def test_angle_decodes_from_double_angle_encoding(angle):
+    (g,) = decode_grasps(*maps([(152, 152, 1.0)], angle=angle), CFG)
+    assert g.angle == pytest.approx(angle, abs=1e-4)
+
+
+def test_wrap_angle_is_half_open_interval():
+    assert wrap_angle(math.pi / 2) == pytest.approx(-math.pi / 2)
+    assert wrap_angle(-math.pi / 2) == pytest.approx(-math.pi / 2)
+    assert wrap_angle(math.pi + 0.1) == pytest.approx(0.1)
+    arr = wrap_angle(np.array([math.pi / 2, 3.0, -3.0]))
+    assert (arr >= -math.pi / 2).all() and (arr < math.pi / 2).all()
