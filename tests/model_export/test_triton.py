@@ -1,0 +1,69 @@
+"""The Triton repository serves exactly the shipped graph: names, dtypes and shapes come from the ONNX file."""
+
+import re
+from pathlib import Path
+
+import numpy as np
+import onnx
+import pytest
+from onnx import TensorProto, helper, numpy_helper
+
+from model_export.triton import build_repository
+from service.manifest import MODES, OUTPUT_NAMES, Manifest, ManifestError, sha256_file
+
+
+def tiny_onnx(path: Path, channels: int, size: int = 32) -> None:
+    """A 1x1 conv to four maps, split into the four named outputs: the real I/O contract, tiny weights."""
+    weight = numpy_helper.from_array(np.random.default_rng(0).normal(size=(4, channels, 1, 1)).astype(np.float32), "w")
+    nodes = [
+        helper.make_node("Conv", ["input", "w"], ["maps"]),
+        helper.make_node("Split", ["maps"], list(OUTPUT_NAMES), axis=1, num_outputs=4),
+    ]
+    graph = helper.make_graph(
+        nodes, "tiny",
+        [helper.make_tensor_value_info("input", TensorProto.FLOAT, ["batch", channels, size, size])],
+        [helper.make_tensor_value_info(n, TensorProto.FLOAT, ["batch", 1, size, size]) for n in OUTPUT_NAMES],
+        [weight],
+    )
+    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)]), str(path))
+
+
+@pytest.fixture
+def models(tmp_path) -> Path:
+    folder = tmp_path / "models"
+    folder.mkdir()
+    for mode in ("depth", "rgbd"):
+        onnx_path = folder / f"ugnet_{mode}.onnx"
+        tiny_onnx(onnx_path, MODES[mode])
+        Manifest(name=f"ugnet_{mode}", mode=mode, onnx_file=onnx_path.name, sha256=sha256_file(onnx_path)).save(
+            onnx_path.with_suffix(".json")
+        )
+    return folder
+
+
+def parse_tensors(config: str, kind: str) -> dict[str, tuple[str, list[int]]]:
+    block = re.search(rf"^{kind} \[(.*?)^\]", config, re.S | re.M).group(1)
+    found = re.findall(r'name: "(\w+)"\s+data_type: (\w+)\s+dims: \[ ([\d, ]+) \]', block)
+    return {n: (t, [int(d) for d in dims.split(",")]) for n, t, dims in found}
+
+
+def test_configs_match_the_onnx_graphs(models, tmp_path):
+    out = tmp_path / "repo"
+    configs = build_repository(models, out, max_batch_size=4, instances=2, threads=3)
+    assert sorted(c.parent.name for c in configs) == ["ugnet_depth", "ugnet_rgbd"]
+    for config_path in configs:
+        text = config_path.read_text()
+        mode = config_path.parent.name.removeprefix("ugnet_")
+        assert f'name: "ugnet_{mode}"' in text and 'platform: "onnxruntime_onnx"' in text
+        assert "max_batch_size: 4" in text and "dynamic_batching" in text
+        assert "kind: KIND_CPU" in text and "count: 2" in text and 'string_value: "3"' in text
+        assert parse_tensors(text, "input") == {"input": ("TYPE_FP32", [MODES[mode], 32, 32])}
+        assert parse_tensors(text, "output") == {n: ("TYPE_FP32", [1, 32, 32]) for n in OUTPUT_NAMES}
+        served = config_path.parent / "1" / "model.onnx"
+        assert sha256_file(served) == sha256_file(models / f"ugnet_{mode}.onnx")
+
+
+def test_a_model_that_does_not_match_its_manifest_is_refused(models, tmp_path):
+    (models / "ugnet_depth.onnx").write_bytes(b"not the exported graph")
+    with pytest.raises(ManifestError, match="sha256"):
+        build_repository(models, tmp_path / "repo")
