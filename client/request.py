@@ -51,7 +51,10 @@ class GraspRequest:
             files = {"depth": (self.depth.filename("depth"), self.depth.data, self.depth.content_type)}
             if self.rgb is not None:
                 files["rgb"] = (self.rgb.filename("rgb"), self.rgb.data, self.rgb.content_type)
-            meta = {"depth_scale": self.depth.depth_scale, **self._meta()}
+            meta: dict[str, Any] = {"depth_scale": self.depth.depth_scale, "encoding": self.depth.encoding}
+            if self.rgb is not None:
+                meta["rgb_encoding"] = self.rgb.encoding
+            meta.update(self._meta())
             return {"files": files, "data": {"request": _dumps(meta)}}
         if wire == "json":
             body: dict[str, Any] = {"depth": {"data": base64.b64encode(self.depth.data).decode("ascii"),

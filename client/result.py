@@ -6,6 +6,7 @@ so a newer service never breaks an older client.
 
 from __future__ import annotations
 
+import base64
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -82,6 +83,7 @@ class GraspResult:
     model: ModelInfo
     timing: Timing
     request_id: str | None = None
+    overlay_png: bytes | None = field(default=None, repr=False)
     raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -124,5 +126,6 @@ def parse_result(body: dict[str, Any], round_trip_ms: float, request_id: str | N
         model=ModelInfo(*(str(model.get(k, "")) for k in ("name", "mode", "version", "sha256"))),
         timing=Timing(*server, round_trip_ms=round_trip_ms),
         request_id=request_id,
+        overlay_png=base64.b64decode(body["overlay"]) if body.get("overlay") else None,
         raw=body,
     )

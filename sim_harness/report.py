@@ -1,0 +1,141 @@
+"""Summaries of closed-loop trials: summary.json, Table I in Markdown beside the paper's figures, a bar plot.
+
+Works from the `trials.jsonl` records alone, so runs of different modes (one per `trials` command) can be
+merged into one table. Rates are percentages of all trials at that height, as the paper counts them.
+"""
+from __future__ import annotations
+
+import json
+import math
+from collections import defaultdict
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+# Table I of the paper: (success %, robust grasp %) per observation height, depth-only and depth + RGB.
+PAPER_TABLE_I: dict[str, dict[float, tuple[float, float]]] = {
+    "depth": {0.35: (83.34, 78.31), 0.45: (86.59, 78.05), 0.55: (86.67, 82.22)},
+    "rgbd": {0.35: (96.39, 90.36), 0.45: (94.05, 82.14), 0.55: (93.33, 75.56)},
+}
+MODE_TITLES = {"depth": "Depth", "grey_depth": "Grey+Depth", "rgbd": "Depth+RGB", "oracle": "Oracle"}
+
+
+def _rate(flags: list[bool]) -> float:
+    return 100.0 * float(np.mean(flags)) if flags else math.nan
+
+
+def _stats_ms(values: Iterable[float | None]) -> dict[str, float | None]:
+    v = np.array([x for x in values if x is not None and math.isfinite(x)], float)
+    if not len(v):
+        return {"median": None, "mean": None, "p95": None}
+    return {"median": float(np.median(v)), "mean": float(v.mean()), "p95": float(np.percentile(v, 95))}
+
+
+def _group(records: list[dict[str, Any]]) -> dict[str, Any]:
+    return {
+        "trials": len(records),
+        "success_rate": _rate([r["success"] for r in records]),
+        "strict_success_rate": _rate([r["strict_success"] for r in records]),
+        "robust_rate": _rate([r["robust"] for r in records]),
+        "executed_rate": _rate([r["executed"] for r in records]),
+        "mean_predictions": float(np.mean([r["predictions"] for r in records])),
+        "planning_ms": _stats_ms(r["planning_ms"] for r in records),
+        "round_trip_ms": _stats_ms(r["round_trip_ms"] for r in records),
+        "seconds_per_trial": float(np.mean([r["seconds"] for r in records])),
+    }
+
+
+def summarise(records: list[dict[str, Any]], config: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Per mode and robot: overall figures and figures per height, with the paper's beside them."""
+    by_run: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    for r in records:
+        by_run[(r["mode"], r["robot"])].append(r)
+    runs = []
+    for (mode, robot), rs in sorted(by_run.items()):
+        heights: dict[float, list[dict[str, Any]]] = defaultdict(list)
+        for r in rs:
+            heights[round(r["height_m"], 3)].append(r)
+        per_height = []
+        for h, hs in sorted(heights.items()):
+            paper = PAPER_TABLE_I.get(mode, {}).get(h)
+            per_height.append({"height_m": h, **_group(hs),
+                               "paper_success_rate": paper[0] if paper else None,
+                               "paper_robust_rate": paper[1] if paper else None})
+        runs.append({"mode": mode, "robot": robot, "model": rs[0]["model"], "overall": _group(rs),
+                     "per_height": per_height})
+    return {"trials": len(records), "runs": runs, "config": config or {},
+            "rules": {"success": "gripper not completely closed at home (paper)",
+                      "strict_success": "object lifted >= 10 cm and touching both fingers",
+                      "robust": "success with quality > 0.5 (paper)"}}
+
+
+def _cell(ours: float | None, paper: float | None) -> str:
+    mine = "–" if ours is None or not math.isfinite(ours) else f"{ours:.1f}"
+    return mine if paper is None else f"{mine} ({paper:.2f})"
+
+
+def table_markdown(summary: dict[str, Any]) -> str:
+    """Table I laid out as in the paper: one row per height, success and robust rate per mode, paper in brackets."""
+    runs = summary["runs"]
+    heights = sorted({h["height_m"] for run in runs for h in run["per_height"]})
+    head = ["Observation height (cm)"]
+    for run in runs:
+        name = f"{MODE_TITLES.get(run['mode'], run['mode'])} [{run['robot']}]"
+        head += [f"{name} success %", f"{name} robust %", f"{name} strict %"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for h in heights:
+        row = [f"{h * 100:.0f}"]
+        for run in runs:
+            cell = next((x for x in run["per_height"] if x["height_m"] == h), None)
+            if cell is None:
+                row += ["–", "–", "–"]
+                continue
+            row += [_cell(cell["success_rate"], cell["paper_success_rate"]),
+                    _cell(cell["robust_rate"], cell["paper_robust_rate"]), _cell(cell["strict_success_rate"], None)]
+        lines.append("| " + " | ".join(row) + " |")
+    timing = ["", "| Run | Trials | Planning time, server median (ms) | Round trip median (ms) | s / trial |",
+              "|---|---|---|---|---|"]
+    for run in runs:
+        o = run["overall"]
+        fmt = [("–" if v is None else f"{v:.1f}") for v in (o["planning_ms"]["median"], o["round_trip_ms"]["median"])]
+        timing.append(f"| {run['mode']} / {run['robot']} ({run['model']['name']}) | {o['trials']} | {fmt[0]} | "
+                      f"{fmt[1]} | {o['seconds_per_trial']:.2f} |")
+    note = ("\nOurs in simulation; the paper's physical-robot figures (Table I) in brackets. Success: the paper's "
+            "rule (gripper not completely closed); strict: object lifted >= 10 cm between the fingers.\n")
+    return "\n".join(lines + timing) + "\n" + note
+
+
+def plot_bars(summary: dict[str, Any], path: Path) -> None:
+    """Grouped bars per height: our success and robust rates beside the paper's, one panel per run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = summary["runs"]
+    fig, axes = plt.subplots(1, max(1, len(runs)), figsize=(5 * max(1, len(runs)), 3.6), squeeze=False)
+    for ax, run in zip(axes[0], runs, strict=False):
+        cells = run["per_height"]
+        x = np.arange(len(cells))
+        series = [("success (sim)", "success_rate", "tab:blue"), ("success (paper)", "paper_success_rate", "lightblue"),
+                  ("robust (sim)", "robust_rate", "tab:orange"), ("robust (paper)", "paper_robust_rate", "moccasin")]
+        for k, (label, key, colour) in enumerate(series):
+            values = [np.nan if c[key] is None else c[key] for c in cells]
+            ax.bar(x + (k - 1.5) * 0.2, values, 0.2, label=label, color=colour)
+        ax.set_xticks(x, [f"{c['height_m'] * 100:.0f} cm" for c in cells])
+        ax.set(ylim=(0, 130), ylabel="%", title=f"{MODE_TITLES.get(run['mode'], run['mode'])} / {run['robot']}")
+        ax.legend(fontsize=7, loc="upper center", ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def write_report(records: list[dict[str, Any]], out_dir: Path, config: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Writes summary.json, table_i.md and table_i.png into `out_dir`; returns the summary."""
+    summary = summarise(records, config)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    (out_dir / "table_i.md").write_text(table_markdown(summary))
+    plot_bars(summary, out_dir / "table_i.png")
+    return summary

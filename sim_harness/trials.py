@@ -1,0 +1,312 @@
+"""Closed-loop grasp trials: the paper's Algorithm 1 in simulation, with the planner reached only over HTTP.
+
+One trial: drop and settle one object on the table, capture a noisy RGB-D frame from a camera looking down
+from the given height, POST it to /grasp through `client/` with the intrinsics and `T_base_camera`, re-predict
+(fresh frame) while the grasp is invalid or out of the robot's reach (at most `max_predictions` frames), then
+move above, descend, close, lift and return home. Success by the paper's rule: the gripper is not completely
+closed at home. Strict success: the object is lifted at least 10 cm and touches both fingers. Robust: success
+with quality > 0.5. Planning time: the server's `timing_ms.total` and the client's round trip.
+
+Every trial's generator is seeded from (seed, height, index) alone, so a run is deterministic for a seed, runs
+of different modes meet the same scenes, and an interrupted run resumes where it stopped. Grasps are executed
+as the dataset's labeller tested them (same depth into the object, same table clearance). Output: trials.jsonl
+(one line per trial, enough to replay it), summary.json, table_i.md (Table I beside the paper's) and
+table_i.png, written by `report.py`.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from client import Grasp, GraspClient, GraspResult, ServiceUnavailableError
+from client.overlay import draw_grasps, save_png
+from sim_harness import labelling
+from sim_harness.camera import CameraConfig, look_at_pose, render
+from sim_harness.noise import add_depth_noise
+from sim_harness.objects import ObjectLoader, ObjectSpec, TextureBank, object_set
+from sim_harness.oracle import OracleService, oracle_grasp
+from sim_harness.physics import Physics, PhysicsConfig, Pose
+from sim_harness.report import write_report
+from sim_harness.robot import ROBOT_KINDS, Robot, make_robot
+from sim_harness.scene import build_scene
+
+MODES = ("depth", "grey_depth", "rgbd")
+_LABELLED = labelling.TrialConfig()
+PAPER_HEIGHTS_M = (0.35, 0.45, 0.55)
+
+
+@dataclass(frozen=True)
+class TrialConfig:
+    heights_m: tuple[float, ...] = PAPER_HEIGHTS_M
+    trials_per_height: int = 10
+    mode: str = "rgbd"
+    robot: str = "floating"
+    seed: int = 0
+    max_predictions: int = 3  # Algorithm 1's re-prediction, at most this many frames per trial
+    grasp_depth_m: float = _LABELLED.grasp_depth_m  # fingertips this far beyond the surface ...
+    tip_clearance_m: float = _LABELLED.table_clearance_m  # ... but no closer to the table
+    pregrasp_m: float = 0.10
+    opening_margin_m: float = 0.02  # opened to the predicted width plus this
+    lift_m: float = 0.10
+    approach_s: float = 1.0
+    descend_s: float = 0.6
+    close_s: float = 0.5
+    lift_s: float = 0.6
+    home_s: float = 0.8
+    hold_s: float = 0.5
+    closed_opening_m: float = 0.003  # the paper's "completely closed"
+    strict_lift_m: float = 0.10
+    robust_quality: float = 0.5
+
+
+def trial_key(mode: str, robot: str, height_m: float, index: int) -> str:
+    """Unique within an output folder, so runs of every mode and robot can share one (and one Table I)."""
+    return f"{mode}_{robot}_h{round(height_m * 100):02d}_{index:03d}"
+
+
+def _finite(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def _pose_dict(pose: Pose) -> dict[str, list[float]]:
+    return {"position": list(pose.position), "orientation": list(pose.orientation)}
+
+
+def grasp_tcp(g: Grasp, table_z: float, cfg: TrialConfig) -> tuple[Pose, Pose]:
+    """(pre-grasp, grasp) TCP poses in the base frame for a service grasp: into the object, above the table."""
+    approach = np.asarray(g.robot.approach, float)
+    target = np.array([g.robot.x, g.robot.y, g.robot.z]) + cfg.grasp_depth_m * approach
+    target[2] = max(target[2], table_z + cfg.tip_clearance_m)
+    quat = tuple(g.robot.quaternion)
+    return Pose(tuple(target - cfg.pregrasp_m * approach), quat), Pose(tuple(target), quat)
+
+
+class TrialRunner:
+    """Runs trials in one simulator, sending every frame to the planner at `client`."""
+
+    def __init__(self, client: GraspClient, specs: list[ObjectSpec], cfg: TrialConfig,
+                 oracle: OracleService | None = None, snapshot_dir: Path | None = None, gui: bool = False):
+        self.client = client
+        self.specs = specs
+        self.cfg = cfg
+        self.oracle = oracle
+        self.snapshot_dir = snapshot_dir
+        self.physics = Physics(PhysicsConfig(gui=gui))
+        self.loader = ObjectLoader()
+        self.textures = TextureBank(seed=cfg.seed)
+        self.camera = CameraConfig()
+        self._order = np.random.default_rng(cfg.seed).permutation(len(specs))
+
+    def close(self) -> None:
+        self.physics.close()
+
+    def _predict(self, robot: Robot, body: int, T_world_camera: np.ndarray, table_z: float,
+                 rng: np.random.Generator) -> tuple[GraspResult, Any, list[str]]:
+        """Algorithm 1's capture-predict loop; returns the last result, the accepted grasp (or None), rejections."""
+        T_base_camera = np.linalg.inv(robot.base.matrix()) @ T_world_camera
+        rejected: list[str] = []
+        for _ in range(self.cfg.max_predictions):
+            frame = render(self.physics, T_world_camera, self.camera)
+            depth = add_depth_noise(frame.depth_m, frame.rgb, frame.intrinsics, rng)
+            if self.oracle is not None:
+                self.oracle.set_grasp(oracle_grasp(self.physics, body, robot.base))
+            result = self.client.predict(
+                depth, frame.intrinsics.to_dict(), T_base_camera, None if self.cfg.mode == "depth" else frame.rgb,
+                mode=self.cfg.mode, top_k=1, table_z=table_z, workspace=robot.workspace.to_wire())
+            g = result.best
+            if g is None or g.robot is None:
+                rejected.append("no_grasp")
+            elif not g.valid:
+                rejected.append(g.reason or "invalid")
+            elif not all(robot.reachable(pose) for pose in grasp_tcp(g, table_z, self.cfg)):
+                rejected.append("unreachable")
+            else:
+                return result, (g, frame), rejected
+        return result, None, rejected
+
+    def run(self, height_m: float, index: int) -> dict[str, Any]:
+        """One trial; returns its record (everything needed to replay and judge it)."""
+        cfg, physics = self.cfg, self.physics
+        started = time.perf_counter()
+        seed = [cfg.seed, round(height_m * 1000), index]
+        rng = np.random.default_rng(seed)
+        spec = self.specs[self._order[index % len(self.specs)]]
+        scene = build_scene(physics, self.loader, [spec], rng, self.textures)
+        obj = scene.objects[0]
+        robot = make_robot(cfg.robot, physics)
+        start_pose = physics.pose(obj.body)
+        table_z = float((np.linalg.inv(robot.base.matrix()) @ np.array([0.0, 0.0, 0.0, 1.0]))[2])
+        T_world_camera = look_at_pose(np.zeros(3), height_m)
+        result, accepted, rejected = self._predict(robot, obj.body, T_world_camera, table_z, rng)
+        record: dict[str, Any] = {
+            "trial": trial_key(cfg.mode, cfg.robot, height_m, index), "height_m": height_m, "index": index,
+            "seed": seed, "mode": cfg.mode, "robot": cfg.robot, "object": spec.object_id,
+            "appearance": asdict(obj.appearance), "object_pose": _pose_dict(start_pose),
+            "T_base_camera": (np.linalg.inv(robot.base.matrix()) @ T_world_camera).tolist(),
+            "predictions": len(rejected) + (accepted is not None), "rejected": rejected,
+            "model": asdict(result.model),
+            "planning_ms": _finite(result.timing.total_ms), "round_trip_ms": result.timing.round_trip_ms,
+            "grasp": None, "executed": False, "opening_m": None, "lift_m": 0.0, "fingers_touching": [False, False],
+            "success": False, "strict_success": False, "robust": False,
+        }
+        if accepted is not None:
+            g, frame = accepted
+            record["grasp"] = asdict(g)
+            if self.snapshot_dir is not None:
+                save_png(str(self.snapshot_dir / f"{record['trial']}.png"), draw_grasps(frame.rgb, [g]))
+            record.update(self._execute(robot, obj.body, g, table_z, start_pose))
+        record["seconds"] = time.perf_counter() - started
+        return record
+
+    def _execute(self, robot: Robot, body: int, g: Grasp, table_z: float, start_pose: Pose) -> dict[str, Any]:
+        cfg = self.cfg
+        pre, tcp = grasp_tcp(g, table_z, cfg)
+        robot.reset_home(float(np.clip(g.robot.width_m + cfg.opening_margin_m, 0.0, robot.max_opening_m)))
+        robot.move_to(pre, cfg.approach_s)
+        robot.move_to(tcp, cfg.descend_s)
+        robot.close(cfg.close_s)
+        robot.move_to(Pose((tcp.position[0], tcp.position[1], tcp.position[2] + cfg.lift_m), tcp.orientation),
+                      cfg.lift_s)
+        robot.move_to(robot.home, cfg.home_s)
+        self.physics.step(self.physics.seconds_to_steps(cfg.hold_s))
+        opening = robot.opening()
+        lift = self.physics.pose(body).position[2] - start_pose.position[2]
+        touching = list(robot.touching(body))
+        success = opening > cfg.closed_opening_m
+        return {"executed": True, "opening_m": opening, "lift_m": lift, "fingers_touching": touching,
+                "success": success, "strict_success": bool(lift >= cfg.strict_lift_m and all(touching)),
+                "robust": bool(success and g.quality > cfg.robust_quality)}
+
+
+def read_records(path: Path) -> list[dict[str, Any]]:
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def run_trials(client: GraspClient, specs: list[ObjectSpec], cfg: TrialConfig, out_dir: Path,
+               oracle: OracleService | None = None, snapshots: bool = False, gui: bool = False
+               ) -> list[dict[str, Any]]:
+    """Runs every (height, index) not yet in `out_dir/trials.jsonl`, appending one line per trial."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    log = out_dir / "trials.jsonl"
+    records = read_records(log)
+    done = {r["trial"] for r in records}
+    todo = [(h, i) for h in cfg.heights_m for i in range(cfg.trials_per_height)
+            if trial_key(cfg.mode, cfg.robot, h, i) not in done]
+    snapshot_dir = out_dir / "snapshots" if snapshots else None
+    if snapshot_dir is not None:
+        snapshot_dir.mkdir(exist_ok=True)
+    runner = TrialRunner(client, specs, cfg, oracle, snapshot_dir, gui)
+    try:
+        with log.open("a") as f, tqdm(todo, desc=f"trials {cfg.mode}/{cfg.robot}", unit="trial") as bar:
+            for height, index in bar:
+                line = json.dumps(runner.run(height, index), allow_nan=False)
+                f.write(line + "\n")
+                f.flush()
+                records.append(json.loads(line))  # as a resumed run would read it back
+                bar.set_postfix(success=f"{np.mean([r['success'] for r in records]):.2f}")
+    finally:
+        runner.close()
+    return records
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextmanager
+def serve(model_dir: str, log_path: Path, ready_timeout_s: float = 120.0) -> Iterator[str]:
+    """`python -m service` on a free loopback port for the duration of the block; yields its URL."""
+    port = free_port()
+    url = f"http://127.0.0.1:{port}"
+    with log_path.open("w") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "service", "--host", "127.0.0.1", "--port", str(port),
+                                 "--models", model_dir], stdout=log, stderr=subprocess.STDOUT)
+        try:
+            deadline = time.monotonic() + ready_timeout_s
+            with GraspClient(url) as probe:
+                while True:
+                    if proc.poll() is not None:
+                        raise RuntimeError(f"service exited with code {proc.returncode}; see {log_path}")
+                    try:
+                        probe.wait_until_ready(timeout_s=1.0)
+                        break
+                    except ServiceUnavailableError:
+                        if time.monotonic() > deadline:
+                            raise RuntimeError(f"service at {url} not ready in {ready_timeout_s:.0f} s; "
+                                               f"see {log_path}") from None
+            yield url
+        finally:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of `python -m sim_harness trials`."""
+    planner = parser.add_mutually_exclusive_group(required=True)
+    planner.add_argument("--server", help="URL of a running grasp service, e.g. http://127.0.0.1:8000")
+    planner.add_argument("--serve", metavar="MODEL_DIR",
+                         help="start `python -m service --models MODEL_DIR` on a free loopback port for the run")
+    planner.add_argument("--oracle", action="store_true",
+                         help="plan from the object's true shape (no model): checks robot, frames and client")
+    parser.add_argument("--objects", default="test",
+                        help="object set: test (random_urdfs ids ending in 0, never trained on; default), shapes, "
+                             "toys, random_urdfs_train, or a folder of URDF/OBJ files")
+    parser.add_argument("--heights", type=float, nargs="+", default=list(PAPER_HEIGHTS_M),
+                        help="camera heights above the table in metres (default: the paper's 0.35 0.45 0.55)")
+    parser.add_argument("--trials", type=int, default=10, help="trials per height (default 10)")
+    parser.add_argument("--mode", choices=MODES, default="rgbd", help="model input the service should use")
+    parser.add_argument("--robot", choices=ROBOT_KINDS, default="floating",
+                        help="panda (Franka Panda, IK) or floating (parallel-jaw gripper alone, faster)")
+    parser.add_argument("--seed", type=int, default=0, help="seed; a run is deterministic for a seed")
+    parser.add_argument("--max-predictions", type=int, default=3,
+                        help="frames to try per trial while the grasp is invalid or unreachable (default 3)")
+    parser.add_argument("--out", type=Path, required=True,
+                        help="output folder: trials.jsonl, summary.json, table_i.md, table_i.png; "
+                             "re-running resumes, and runs of other modes or robots add to the same table")
+    parser.add_argument("--wire", choices=("multipart", "json"), default="multipart", help="request encoding")
+    parser.add_argument("--timeout", type=float, default=60.0, help="seconds per request (default 60)")
+    parser.add_argument("--snapshots", action="store_true", help="save each trial's camera image with its grasp")
+    parser.add_argument("--gui", action="store_true", help="open the PyBullet window")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Runs `python -m sim_harness trials`; prints the Table I markdown at the end."""
+    cfg = TrialConfig(heights_m=tuple(args.heights), trials_per_height=args.trials, mode=args.mode,
+                      robot=args.robot, seed=args.seed, max_predictions=args.max_predictions)
+    specs = object_set(args.objects)
+    args.out.mkdir(parents=True, exist_ok=True)
+    with ExitStack() as stack:
+        oracle = stack.enter_context(OracleService()) if args.oracle else None
+        if args.serve:
+            url = stack.enter_context(serve(args.serve, args.out / "service.log"))
+        else:
+            url = oracle.url if oracle is not None else args.server
+        client = stack.enter_context(GraspClient(url, timeout=args.timeout, wire=args.wire))
+        records = run_trials(client, specs, cfg, args.out, oracle, args.snapshots, args.gui)
+    config = {**asdict(cfg), "objects": args.objects, "planner": "oracle" if args.oracle else args.serve or args.server}
+    write_report(records, args.out, config)
+    print((args.out / "table_i.md").read_text())
+    return 0
+

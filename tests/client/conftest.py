@@ -1,0 +1,71 @@
+"""Fixtures for client tests: a canned /grasp response and a multipart body reader."""
+
+from __future__ import annotations
+
+import email.parser
+import email.policy
+from collections.abc import Callable
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+
+K = {"fx": 474.0, "fy": 471.0, "cx": 32.0, "cy": 24.0}
+T = [[1, 0, 0, 0.5], [0, -1, 0, 0.0], [0, 0, -1, 0.45], [0, 0, 0, 1]]
+
+
+def _grasp_body(quality: float = 0.93) -> dict[str, Any]:
+    return {
+        "grasps": [{"quality": quality, "valid": True,
+                    "pixel": {"u": 32.5, "v": 23.0, "angle": 0.12, "width_px": 21.0},
+                    "camera": {"x": 0.001, "y": -0.001, "z": 0.42},
+                    "robot": {"x": 0.501, "y": 0.001, "z": 0.03, "yaw": -0.12, "width_m": 0.054,
+                              "quaternion": [0.0, 1.0, 0.0, 0.0], "approach": [0, 0, -1]},
+                    "added_by_a_newer_service": 1}],
+        "frame": "base",
+        "model": {"name": "ugnet_rgbd", "mode": "rgbd", "version": "1", "sha256": "ab"},
+        "timing_ms": {"decode": 2.1, "preprocess": 3.0, "inference": 30.2, "postprocess": 1.5, "total": 37.4},
+    }
+
+
+def _multipart_parts(request: httpx.Request) -> dict[str, bytes]:
+    """Part name -> payload of a multipart/form-data request."""
+    head = f"Content-Type: {request.headers['content-type']}\r\n\r\n".encode()
+    message = email.parser.BytesParser(policy=email.policy.HTTP).parsebytes(head + request.content)
+    return {part.get_param("name", header="content-disposition"): part.get_payload(decode=True)
+            for part in message.iter_parts()}
+
+
+@pytest.fixture
+def frame() -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(0)
+    depth = rng.uniform(0.40, 0.45, (48, 64)).astype(np.float32)
+    rgb = rng.integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    return depth, rgb
+
+
+def _ok_response(request: httpx.Request) -> httpx.Response:
+    return httpx.Response(200, json=_grasp_body(), headers={"X-Request-ID": "req-1"})
+
+
+@pytest.fixture
+def camera() -> tuple[dict[str, float], list[list[float]]]:
+    """Intrinsics for the 64 x 48 test frame and a top-down T_base_camera."""
+    return K, T
+
+
+@pytest.fixture
+def grasp_body() -> Callable[..., dict[str, Any]]:
+    """Factory for the contract's example response."""
+    return _grasp_body
+
+
+@pytest.fixture
+def ok_response() -> Callable[[httpx.Request], httpx.Response]:
+    return _ok_response
+
+
+@pytest.fixture
+def multipart_parts() -> Callable[[httpx.Request], dict[str, bytes]]:
+    return _multipart_parts
