@@ -1,0 +1,156 @@
+"""Command line: python -m model_export {params,train,evaluate,export} --help."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from model_export.network import ARCHITECTURES
+from service.manifest import MODES
+
+
+def cmd_params(args: argparse.Namespace) -> None:
+    from model_export.params import describe
+
+    figures = describe(args.arch, MODES[args.mode], args.input_size)
+    print(f"parameters: {figures['parameters']:,}")
+    print(f"multiply-accumulates per frame: {figures['macs']:,} ({figures['macs'] / 1e9:.2f} GMAC)")
+    print(f"architecture {args.arch}, mode {args.mode} ({MODES[args.mode]} input channels), "
+          f"input {args.input_size}x{args.input_size}")
+
+
+def cmd_train(args: argparse.Namespace) -> None:
+    from model_export.train import TrainConfig, train
+
+    cfg = TrainConfig(
+        data=args.data, mode=args.mode, out=args.out, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
+        arch=args.arch, seed=args.seed, split=args.split, split_kind=args.split_kind, layout=args.layout,
+        resume=args.resume, max_steps=args.max_steps, val_every=args.val_every,
+        checkpoint_every=args.checkpoint_every, threads=args.threads, workers=args.workers,
+        augment=not args.no_augment, input_size=args.input_size, crop_fraction=args.crop_fraction,
+    )
+    best = train(cfg)
+    print(json.dumps({"best": best, "run": args.out}, indent=1))
+
+
+def cmd_evaluate(args: argparse.Namespace) -> None:
+    import torch
+
+    from model_export.checkpoint import configs_from_checkpoint, load_checkpoint, model_from_checkpoint
+    from model_export.datasets import load_dataset
+    from model_export.datasets.splits import Split
+    from model_export.evaluate import evaluate, onnx_predictor, torch_predictor, write_report
+    from service.manifest import Manifest
+
+    torch.set_num_threads(args.threads)
+    if args.checkpoint:
+        model_path = Path(args.checkpoint)
+        state = load_checkpoint(model_path)
+        mode = state["mode"]
+        pre, post = configs_from_checkpoint(state)
+        predict = torch_predictor(model_from_checkpoint(state))
+    else:
+        model_path = Path(args.onnx)
+        manifest = Manifest.load(model_path.with_suffix(".json"))
+        mode, pre, post = manifest.mode, manifest.preprocess, manifest.postprocess
+        predict = onnx_predictor(model_path, args.threads)
+    samples = load_dataset(args.data, args.layout)
+    if args.split:
+        samples = Split.load(args.split).select(samples, args.subset)
+    report = {"model": str(model_path), "data": args.data, "split": args.split,
+              "subset": args.subset if args.split else "all",
+              **evaluate(predict, samples, mode, pre, post, args.batch_size)}
+    out = Path(args.out) if args.out else model_path.with_name(f"{model_path.stem}_eval_{report['subset']}.json")
+    write_report(report, out)
+    print(f"{report['images']} images ({report['subset']}): top-1 {report['top1_accuracy']:.3f}, "
+          f"top-5 {report['top5_accuracy']:.3f}  ({report['metric']})")
+    print(f"wrote {out}")
+
+
+def cmd_export(args: argparse.Namespace) -> None:
+    from model_export.export import export
+
+    manifest = export(args.checkpoint, args.out, args.evaluation, args.name, args.version)
+    print(f"wrote {args.out} and {Path(args.out).with_suffix('.json')}: {manifest.mode}, "
+          f"{manifest.parameters:,} parameters, parity {manifest.evaluation['onnx_parity_max_abs_diff']:.1e}, "
+          f"sha256 {manifest.sha256[:12]}...")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m model_export",
+                                     description="UG-Net V2 grasp network: size, training, evaluation, ONNX export.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    modes, archs = sorted(MODES), sorted(ARCHITECTURES)
+
+    p = sub.add_parser("params", help="print parameters and multiply-accumulates per frame",
+                       description="Print the parameter count and multiply-accumulates per frame of a network.")
+    p.add_argument("--mode", choices=modes, default="rgbd", help="input channels: depth 1, grey_depth 2, rgbd 4")
+    p.add_argument("--arch", choices=archs, default="ugnet_v2")
+    p.add_argument("--input-size", type=int, default=304, help="input side in pixels (default 304)")
+    p.set_defaults(func=cmd_params)
+
+    p = sub.add_parser("train", help="train on a Cornell-layout or Jacquard dataset",
+                       description="Train with MSE on the four maps and Adam. Writes split.json, last.pt, best.pt, "
+                                   "metrics.json and curves.png into --out; rerun with --resume to continue.")
+    p.add_argument("--data", required=True, help="dataset folder (Cornell layout, generator output, or Jacquard)")
+    p.add_argument("--mode", choices=modes, required=True, help="input channels: depth 1, grey_depth 2, rgbd 4")
+    p.add_argument("--out", required=True, help="run folder, e.g. runs/ugnet_rgbd")
+    p.add_argument("--epochs", type=int, default=10, help="total epochs (paper: 10)")
+    p.add_argument("--batch-size", type=int, default=4, help="paper: 4")
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
+    p.add_argument("--arch", choices=archs, default="ugnet_v2")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seeds the split, the initial weights, the batch order and the augmentation")
+    split = p.add_mutually_exclusive_group()
+    split.add_argument("--split", help="split JSON to use (default: make one and save it as OUT/split.json)")
+    split.add_argument("--split-kind", choices=["image", "object"], default="image",
+                       help="how to make the split: image-wise or object-wise 80/20")
+    p.add_argument("--layout", choices=["auto", "cornell", "jacquard"], default="auto")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt, mid-epoch if it stopped there")
+    p.add_argument("--max-steps", type=int, help="stop after this many optimiser steps in total (resumable)")
+    p.add_argument("--val-every", type=int, default=0, help="also validate every N steps (0: once per epoch)")
+    p.add_argument("--checkpoint-every", type=int, default=250, help="save OUT/last.pt every N steps")
+    p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    p.add_argument("--workers", type=int, default=0, help="data-loading worker processes")
+    p.add_argument("--no-augment", action="store_true", help="train without rotation/zoom/shift augmentation")
+    p.add_argument("--input-size", type=int, default=304, help="network input side, divisible by 16 (paper: 304)")
+    p.add_argument("--crop-fraction", type=float, default=1.0,
+                   help="side of the centred square crop as a fraction of the image's shorter side")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("evaluate", help="rectangle-metric accuracy of a checkpoint or an ONNX model",
+                       description="Top-1 and top-5 rectangle metric (IoU > 0.25, angle < 30 deg) using the "
+                                   "service's own preprocessing and decoding. Prints and writes a JSON report.")
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--checkpoint", help="a .pt file written by train")
+    source.add_argument("--onnx", help="a .onnx file with its NAME.json manifest beside it")
+    p.add_argument("--data", required=True, help="dataset folder")
+    p.add_argument("--split", help="split JSON (e.g. runs/NAME/split.json); without it every image is used")
+    p.add_argument("--subset", choices=["train", "val", "test"], default="test")
+    p.add_argument("--layout", choices=["auto", "cornell", "jacquard"], default="auto")
+    p.add_argument("--out", help="report path (default: beside the model, MODEL_eval_SUBSET.json)")
+    p.add_argument("--batch-size", type=int, default=4)
+    p.add_argument("--threads", type=int, default=2)
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("export", help="export a checkpoint to ONNX plus its manifest",
+                       description="Write NAME.onnx (input 'input', outputs q, cos2, sin2, width, dynamic batch) "
+                                   "and NAME.json beside it, after checking onnxruntime matches torch.")
+    p.add_argument("--checkpoint", required=True, help="a .pt file written by train, usually runs/NAME/best.pt")
+    p.add_argument("--out", required=True, help="e.g. service/models/ugnet_rgbd.onnx")
+    p.add_argument("--evaluation", help="an evaluate report to record in the manifest "
+                                        "(default: the checkpoint's validation figures)")
+    p.add_argument("--name", help="model name in the manifest (default: the file name)")
+    p.add_argument("--version", help="model version (default: package version + sha256 prefix)")
+    p.set_defaults(func=cmd_export)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
+    args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,62 @@
+"""Label-consistent augmentation: one random affine warp applied to the frame and its rectangles.
+
+The paper augments by rotating, translating, cropping and scaling the raw data. All four are one
+2x3 affine in frame pixels (rotation by any angle and zoom about the centre of the model's crop,
+then a shift), so the same matrix warps the depth, the RGB and the rectangle corners; the shared
+preprocessing then cuts the usual crop out of the warped frame. Zooming in is the random crop.
+Missing depth stays missing (valid-weighted warp), so the shared inpainting still sees the holes.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import cv2
+import numpy as np
+
+from service.preprocess import Crop, valid_depth_mask
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    max_rotation_deg: float = 180.0  # uniform in [-max, max]: any angle by default
+    min_zoom: float = 0.8  # < 1 shows more of the scene, > 1 is a random crop
+    max_zoom: float = 1.2
+    max_shift_fraction: float = 0.1  # of the crop side, independently in u and v
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def affine_about(centre: tuple[float, float], angle: float, zoom: float, shift: tuple[float, float]) -> np.ndarray:
+    """2x3 matrix: turn by `angle` (counter-clockwise as displayed, so grasp angles grow by it) and
+    scale by `zoom` about `centre`, then shift by (du, dv) pixels."""
+    matrix = cv2.getRotationMatrix2D(centre, math.degrees(angle), zoom)
+    matrix[:, 2] += shift
+    return matrix
+
+
+def random_affine(rng: np.random.Generator, cfg: AugmentConfig, crop: Crop) -> np.ndarray:
+    centre = (crop.x0 + (crop.size - 1) / 2, crop.y0 + (crop.size - 1) / 2)
+    angle = math.radians(rng.uniform(-cfg.max_rotation_deg, cfg.max_rotation_deg))
+    zoom = rng.uniform(cfg.min_zoom, cfg.max_zoom)
+    du, dv = rng.uniform(-cfg.max_shift_fraction, cfg.max_shift_fraction, size=2) * crop.size
+    return affine_about(centre, angle, zoom, (du, dv))
+
+
+def warp_depth(depth_m: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """Warp metric depth; output pixels that are mostly interpolated from holes become holes (0)."""
+    height, width = depth_m.shape
+    valid = valid_depth_mask(depth_m)
+    args = dict(flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    weight = cv2.warpAffine(valid.astype(np.float32), matrix, (width, height), **args)
+    summed = cv2.warpAffine(np.where(valid, depth_m, 0).astype(np.float32), matrix, (width, height), **args)
+    out = np.zeros_like(summed)
+    keep = weight > 0.5
+    out[keep] = summed[keep] / weight[keep]
+    return out
+
+
+def warp_image(image: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    height, width = image.shape[:2]
+    return cv2.warpAffine(image, matrix, (width, height), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)

@@ -1,0 +1,85 @@
+"""Image-wise and object-wise train / test splits (80 / 20 as in the paper), saved as JSON files.
+
+A split lists image ids, so a result can always be traced to the exact images it was measured on.
+A slice of the training part (`val_fraction`) is held out as a validation set for picking the best
+checkpoint, so the test part is never looked at during training. Object-wise splits keep every image
+of an object on one side; they need object ids (Jacquard folders, the generator's meta JSON).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from model_export.datasets.sample import GraspSample
+
+SPLIT_KINDS = ("image", "object")
+SUBSETS = ("train", "val", "test")
+
+
+@dataclass(frozen=True)
+class Split:
+    kind: str
+    seed: int
+    train: list[str]
+    val: list[str]
+    test: list[str]
+
+    def ids(self, subset: str) -> list[str]:
+        if subset not in SUBSETS:
+            raise ValueError(f"unknown subset {subset!r}; expected one of {SUBSETS}")
+        return getattr(self, subset)
+
+    def select(self, samples: list[GraspSample], subset: str) -> list[GraspSample]:
+        """The samples of one subset, in split order; an id missing from the data is an error."""
+        by_id = {sample.image_id: sample for sample in samples}
+        missing = [i for i in self.ids(subset) if i not in by_id]
+        if missing:
+            raise ValueError(f"{len(missing)} {subset} images of the split are not in the dataset, e.g. {missing[0]}")
+        return [by_id[i] for i in self.ids(subset)]
+
+    def summary(self) -> dict:
+        return {"kind": self.kind, "seed": self.seed, **{s: len(self.ids(s)) for s in SUBSETS}}
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(asdict(self), indent=1) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> Split:
+        data = json.loads(Path(path).read_text())
+        return cls(**{k: data[k] for k in ("kind", "seed", "train", "val", "test")})
+
+
+def make_split(samples: list[GraspSample], kind: str = "image", seed: int = 0,
+               test_fraction: float = 0.2, val_fraction: float = 0.1) -> Split:
+    """Seeded split; `val_fraction` is a fraction of the training part. Same inputs, same split."""
+    if kind not in SPLIT_KINDS:
+        raise ValueError(f"unknown split kind {kind!r}; expected one of {SPLIT_KINDS}")
+    if kind == "image":
+        groups = {sample.image_id: [sample.image_id] for sample in samples}
+    else:
+        unknown = [s.image_id for s in samples if s.object_id is None]
+        if unknown:
+            raise ValueError(f"object-wise split needs object ids; {len(unknown)} images have none, e.g. {unknown[0]}")
+        groups = {}
+        for sample in samples:
+            groups.setdefault(sample.object_id, []).append(sample.image_id)
+    keys = sorted(groups)
+    order = [keys[i] for i in np.random.default_rng(seed).permutation(len(keys))]
+    n_test = _share(len(order), test_fraction)
+    n_val = _share(len(order) - n_test, val_fraction)
+    test, val, train = order[:n_test], order[n_test:n_test + n_val], order[n_test + n_val:]
+
+    def images(selected: list[str]) -> list[str]:
+        return sorted(i for key in selected for i in groups[key])
+
+    return Split(kind=kind, seed=seed, train=images(train), val=images(val), test=images(test))
+
+
+def _share(n: int, fraction: float) -> int:
+    """Round a share of n, keeping at least one item on each side whenever n allows it."""
+    if n < 2 or fraction <= 0:
+        return 0
+    return min(max(1, round(n * fraction)), n - 1)

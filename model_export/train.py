@@ -1,0 +1,225 @@
+"""Training loop: MSE on the four maps (lambda = 1 each, paper Eq. 6), Adam, seeded and resumable.
+
+Writes into the run folder: `split.json` (the images used), `last.pt` (every epoch and every
+`checkpoint_every` steps, so long CPU epochs can be resumed mid-way), `best.pt` (best validation
+top-1 accuracy, ties broken by validation loss), `metrics.json` (one record per epoch or stop)
+and `curves.png`. Batch order is a seeded permutation per epoch and augmentation is seeded per
+(epoch, image), so a resumed run sees the batches the uninterrupted run would have seen.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from model_export.augment import AugmentConfig
+from model_export.checkpoint import load_checkpoint, save_checkpoint
+from model_export.datasets import load_dataset
+from model_export.datasets.sample import GraspSample
+from model_export.datasets.splits import Split, make_split
+from model_export.datasets.torch_dataset import GraspDataset
+from model_export.evaluate import score_maps
+from model_export.example import make_example, target_maps
+from model_export.network import build_network, count_parameters
+from model_export.plots import plot_curves
+from service.manifest import MODES, OUTPUT_NAMES
+from service.postprocess import PostprocessConfig
+from service.preprocess import PreprocessConfig
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    data: str
+    mode: str
+    out: str
+    epochs: int = 10
+    batch_size: int = 4
+    lr: float = 1e-3
+    arch: str = "ugnet_v2"
+    seed: int = 0
+    split: str | None = None
+    split_kind: str = "image"
+    layout: str = "auto"
+    resume: bool = False
+    max_steps: int | None = None
+    val_every: int = 0
+    checkpoint_every: int = 250
+    threads: int = 2
+    workers: int = 0
+    augment: bool = True
+    input_size: int = 304
+    crop_fraction: float = 1.0
+
+
+def map_losses(outputs: tuple[torch.Tensor, ...], targets: torch.Tensor) -> torch.Tensor:
+    """Per-map MSE in the order q, cos2, sin2, width; the training loss is their plain sum."""
+    return torch.stack([F.mse_loss(o, targets[:, i:i + 1]) for i, o in enumerate(outputs)])
+
+
+def validate(model: torch.nn.Module, samples: list[GraspSample], mode: str, pre: PreprocessConfig,
+             post: PostprocessConfig, batch_size: int) -> dict[str, Any]:
+    """Loss and rectangle-metric accuracy on un-augmented images."""
+    model.eval()
+    losses, top1, top5 = [], 0, 0
+    with torch.no_grad():
+        for start in range(0, len(samples), batch_size):
+            examples = [make_example(s, mode, pre) for s in samples[start:start + batch_size]]
+            x = torch.from_numpy(np.stack([e.input for e in examples]))
+            y = torch.from_numpy(np.stack([target_maps(e, post.width_scale_px) for e in examples]))
+            outputs = model(x)
+            losses.append(map_losses(outputs, y).numpy() * len(examples))
+            for i, example in enumerate(examples):
+                score = score_maps(tuple(o[i].numpy() for o in outputs), example, post)
+                top1 += score.top1
+                top5 += score.top5
+    model.train()
+    n = len(samples)
+    per_map = np.sum(losses, axis=0) / n
+    return {"val_loss": float(per_map.sum()), "val_losses": dict(zip(OUTPUT_NAMES, per_map.tolist(), strict=True)),
+            "val_top1": top1 / n, "val_top5": top5 / n}
+
+
+def dataset_info(data: Path) -> dict[str, Any]:
+    """The flat parts of the generator's `dataset.json` (version, seed, arguments...), when the data has one.
+
+    Only scalars and one level of scalar-valued dicts are kept, so the manifest stays small.
+    """
+    meta = data / "dataset.json"
+    if not meta.exists():
+        return {}
+    content = json.loads(meta.read_text())
+    if not isinstance(content, dict):
+        return {}
+    return {k: v for k, v in content.items() if _is_flat(v) or (isinstance(v, dict) and all(map(_is_flat, v.values())))}
+
+
+def _is_flat(value: Any) -> bool:
+    scalar = (str, int, float, bool, type(None))
+    return isinstance(value, scalar) or (isinstance(value, list) and all(isinstance(v, scalar) for v in value))
+
+
+def is_better(record: dict[str, Any], best: dict[str, Any] | None) -> bool:
+    if best is None:
+        return True
+    return (record["val_top1"], -record["val_loss"]) > (best["val_top1"], -best["val_loss"])
+
+
+def train(cfg: TrainConfig) -> dict[str, Any]:
+    """Run (or resume) training; returns the best validation record."""
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(cfg.threads)
+    last_path = out / "last.pt"
+    state = load_checkpoint(last_path) if cfg.resume and last_path.exists() else None
+    if state is not None and (state["mode"], state["arch"]) != (cfg.mode, cfg.arch):
+        raise ValueError(f"{last_path} was trained as {state['arch']}/{state['mode']}, not {cfg.arch}/{cfg.mode}")
+
+    samples = load_dataset(cfg.data, cfg.layout)
+    if state is not None:
+        split = Split(**state["split"])
+    elif cfg.split:
+        split = Split.load(cfg.split)
+    else:
+        split = make_split(samples, cfg.split_kind, cfg.seed)
+    split.save(out / "split.json")
+    train_samples, val_samples = split.select(samples, "train"), split.select(samples, "val")
+    if not train_samples or not val_samples:
+        raise ValueError(f"split leaves {len(train_samples)} training and {len(val_samples)} validation images")
+
+    pre = PreprocessConfig(input_size=cfg.input_size, crop_fraction=cfg.crop_fraction)
+    post = PostprocessConfig()
+    torch.manual_seed(cfg.seed)
+    model = build_network(cfg.arch, MODES[cfg.mode])
+    optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    progress = {"epoch": 0, "step_in_epoch": 0, "global_step": 0}
+    history: list[dict[str, Any]] = []
+    best: dict[str, Any] | None = None
+    if state is not None:
+        model.load_state_dict(state["model"])
+        optimiser.load_state_dict(state["optimiser"])
+        progress, history, best = state["progress"], state["history"], state["best"]
+
+    training_info = {
+        "data": str(cfg.data), "dataset": dataset_info(Path(cfg.data)), "images": len(samples),
+        "split": {**split.summary(), "file": str(out / "split.json")},
+        "augment": AugmentConfig().to_dict() if cfg.augment else None,
+        "loss": "sum of per-map MSE, lambda = 1", "optimiser": f"Adam lr={cfg.lr}", "batch_size": cfg.batch_size,
+    }
+
+    def checkpoint(path: Path) -> None:
+        save_checkpoint(path, {
+            "arch": cfg.arch, "mode": cfg.mode, "parameters": count_parameters(model),
+            "preprocess": pre.to_dict(), "postprocess": post.to_dict(),
+            "model": model.state_dict(), "optimiser": optimiser.state_dict(),
+            "progress": dict(progress), "history": history, "best": best,
+            "split": {"kind": split.kind, "seed": split.seed, "train": split.train, "val": split.val,
+                      "test": split.test},
+            "training": {**training_info, "epochs": progress["epoch"], "steps": progress["global_step"]},
+            "config": asdict(cfg),
+        })
+
+    def record(epoch_losses: list[np.ndarray], started: float, n_batches: int) -> None:
+        """Validate, append to the history, keep best.pt, rewrite metrics.json and the plot."""
+        nonlocal best
+        mean = np.mean(epoch_losses, axis=0) if epoch_losses else np.full(len(OUTPUT_NAMES), np.nan)
+        entry = {"epoch": round(progress["epoch"] + progress["step_in_epoch"] / n_batches, 4),
+                 "complete": progress["step_in_epoch"] == 0, "global_step": progress["global_step"],
+                 "train_loss": float(mean.sum()),
+                 "train_losses": dict(zip(OUTPUT_NAMES, mean.tolist(), strict=True)),
+                 **validate(model, val_samples, cfg.mode, pre, post, cfg.batch_size),
+                 "seconds": round(time.time() - started, 1)}
+        history.append(entry)
+        if is_better(entry, best):
+            best = entry
+            checkpoint(out / "best.pt")
+        (out / "metrics.json").write_text(json.dumps({"config": asdict(cfg), "best": best, "history": history},
+                                                     indent=1) + "\n")
+        plot_curves(history, out / "curves.png")
+
+    dataset = GraspDataset(train_samples, cfg.mode, pre, post.width_scale_px,
+                           AugmentConfig() if cfg.augment else None, cfg.seed)
+    model.train()
+    stopped = False
+    while progress["epoch"] < cfg.epochs and not stopped:
+        epoch = progress["epoch"]
+        dataset.set_epoch(epoch)
+        order = np.random.default_rng([cfg.seed, epoch]).permutation(len(dataset))
+        batches = [order[i:i + cfg.batch_size].tolist() for i in range(0, len(order), cfg.batch_size)]
+        remaining = batches[progress["step_in_epoch"]:]
+        loader = DataLoader(dataset, batch_sampler=remaining, num_workers=cfg.workers)
+        started, epoch_losses = time.time(), []
+        bar = tqdm(loader, total=len(batches), initial=progress["step_in_epoch"],
+                   desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch")
+        for x, y in bar:
+            losses = map_losses(model(x), y)
+            optimiser.zero_grad(set_to_none=True)
+            losses.sum().backward()
+            optimiser.step()
+            losses = losses.detach()
+            epoch_losses.append(losses.numpy())
+            progress["step_in_epoch"] += 1
+            progress["global_step"] += 1
+            bar.set_postfix(loss=f"{float(losses.sum()):.4f}", q=f"{float(losses[0]):.4f}")
+            if cfg.val_every and progress["global_step"] % cfg.val_every == 0:
+                record(epoch_losses, started, len(batches))
+            if progress["global_step"] % cfg.checkpoint_every == 0:
+                checkpoint(last_path)
+            if cfg.max_steps is not None and progress["global_step"] >= cfg.max_steps:
+                stopped = progress["step_in_epoch"] < len(batches)
+                break
+        bar.close()
+        if not stopped:
+            progress.update(epoch=epoch + 1, step_in_epoch=0)
+        record(epoch_losses, started, len(batches))
+        checkpoint(last_path)
+        if cfg.max_steps is not None and progress["global_step"] >= cfg.max_steps:
+            break
+    return best or {}

@@ -1,0 +1,49 @@
+import pytest
+
+from model_export.datasets import load_dataset
+from model_export.datasets.splits import Split, make_split
+
+
+@pytest.fixture
+def samples(tmp_path, writers):
+    writers.write_cornell(tmp_path, 30, meta=True)
+    return load_dataset(tmp_path)
+
+
+def test_image_split_is_80_20_disjoint_and_covers_every_image(samples):
+    split = make_split(samples, "image", seed=3)
+    assert len(split.test) == 6 and len(split.train) + len(split.val) == 24 and len(split.val) >= 1
+    ids = split.train + split.val + split.test
+    assert sorted(ids) == sorted(s.image_id for s in samples) and len(set(ids)) == len(ids)
+
+
+def test_split_is_reproducible_from_its_seed(samples):
+    assert make_split(samples, "image", seed=3) == make_split(samples, "image", seed=3)
+    assert make_split(samples, "image", seed=3).test != make_split(samples, "image", seed=4).test
+
+
+def test_object_split_keeps_each_object_on_one_side(samples):
+    split = make_split(samples, "object", seed=0)
+    objects = {s.image_id: s.object_id for s in samples}
+    sides = [{objects[i] for i in split.ids(subset)} for subset in ("train", "val", "test")]
+    assert all(sides) and not (sides[0] & sides[1] or sides[0] & sides[2] or sides[1] & sides[2])
+
+
+def test_object_split_without_object_ids_is_refused(tmp_path, writers):
+    writers.write_cornell(tmp_path, 4)
+    with pytest.raises(ValueError, match="object ids"):
+        make_split(load_dataset(tmp_path), "object")
+
+
+def test_split_file_round_trips_and_selects_the_listed_images(samples, tmp_path):
+    split = make_split(samples, "image", seed=1)
+    split.save(tmp_path / "split.json")
+    loaded = Split.load(tmp_path / "split.json")
+    assert loaded == split
+    assert [s.image_id for s in loaded.select(samples, "test")] == split.test
+
+
+def test_selecting_images_missing_from_the_data_fails(samples):
+    split = Split(kind="image", seed=0, train=["nope"], val=[], test=[])
+    with pytest.raises(ValueError, match="nope"):
+        split.select(samples, "train")

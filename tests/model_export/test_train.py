@@ -1,0 +1,80 @@
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from model_export.checkpoint import load_checkpoint
+from model_export.datasets import load_dataset
+from model_export.datasets.torch_dataset import GraspDataset
+from model_export.network import build_network
+from model_export.train import TrainConfig, map_losses, train
+from service.preprocess import PreprocessConfig
+
+
+def test_overfitting_one_fixed_batch_cuts_the_q_loss_five_fold(tmp_path, writers):
+    writers.write_cornell(tmp_path, 2)
+    dataset = GraspDataset(load_dataset(tmp_path), "rgbd", PreprocessConfig(input_size=64), 150.0)
+    x, y = (torch.stack(t) for t in zip(dataset[0], dataset[1], strict=True))
+    torch.manual_seed(0)
+    model = build_network("ugnet_v2", 4)
+    optimiser = torch.optim.Adam(model.parameters(), lr=1e-3)
+    q_losses = []
+    for _ in range(200):
+        losses = map_losses(model(x), y)
+        optimiser.zero_grad()
+        losses.sum().backward()
+        optimiser.step()
+        q_losses.append(float(losses[0].detach()))
+        if q_losses[0] / q_losses[-1] >= 5:
+            break
+    assert q_losses[0] / min(q_losses) >= 5, q_losses[::20]
+
+
+def test_one_epoch_writes_checkpoints_metrics_and_curves_then_resumes(trained_run, tmp_path):
+    data, run = trained_run
+    run = Path(shutil.copytree(run, tmp_path / "run"))
+    for name in ("last.pt", "best.pt", "metrics.json", "curves.png", "split.json"):
+        assert (run / name).exists(), name
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert [h["epoch"] for h in metrics["history"]] == [1]
+    assert {"train_loss", "val_loss", "val_top1", "val_top5"} <= set(metrics["history"][0])
+    cfg = TrainConfig(**{**metrics["config"], "epochs": 2, "resume": True, "out": str(run)})
+    train(cfg)
+    history = json.loads((run / "metrics.json").read_text())["history"]
+    assert [h["epoch"] for h in history] == [1, 2]
+    assert load_checkpoint(run / "last.pt")["progress"] == {"epoch": 2, "step_in_epoch": 0, "global_step": 8}
+
+
+def test_a_run_resumed_mid_epoch_matches_the_uninterrupted_run(tmp_path, writers):
+    data = tmp_path / "data"
+    writers.write_cornell(data, 8)
+    common = dict(data=str(data), mode="depth", epochs=1, batch_size=2, input_size=32, seed=4)
+    train(TrainConfig(out=str(tmp_path / "straight"), **common))
+    train(TrainConfig(out=str(tmp_path / "split"), max_steps=1, **common))
+    assert load_checkpoint(tmp_path / "split" / "last.pt")["progress"]["step_in_epoch"] == 1
+    train(TrainConfig(out=str(tmp_path / "split"), resume=True, **common))
+    straight = load_checkpoint(tmp_path / "straight" / "last.pt")["model"]
+    resumed = load_checkpoint(tmp_path / "split" / "last.pt")["model"]
+    assert all(torch.equal(straight[k], resumed[k]) for k in straight)
+
+
+def test_resume_refuses_a_different_mode(trained_run):
+    data, run = trained_run
+    with pytest.raises(ValueError, match="rgbd"):
+        train(TrainConfig(data=str(data), mode="depth", out=str(run), resume=True, input_size=64))
+
+
+def test_training_targets_follow_the_augmented_image(tmp_path, writers):
+    writers.write_cornell(tmp_path, 1)
+    samples = load_dataset(tmp_path)
+    from model_export.augment import AugmentConfig
+
+    dataset = GraspDataset(samples, "depth", PreprocessConfig(input_size=64), 150.0, AugmentConfig(), seed=1)
+    first = dataset[0]
+    assert all(torch.equal(a, b) for a, b in zip(first, dataset[0], strict=True))  # seeded per (epoch, index)
+    dataset.set_epoch(1)
+    assert not torch.equal(first[1], dataset[0][1])
+    assert np.isclose(float(first[1][0].max()), 1.0)
