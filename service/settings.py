@@ -27,11 +27,15 @@ class Settings(BaseSettings):
     inference_workers: int = Field(
         1, ge=1, description="inferences run at once; workers x intra-op threads should not exceed the cores"
     )
-    allow_spinning: bool = Field(True, description="let idle ORT threads spin: lower latency, busier cores")
+    allow_spinning: bool = Field(
+        False, description="let idle ORT threads spin; off by default: spinning starves the decode and pre/post work"
+    )
     warmup_runs: int = Field(2, ge=0, description="session.run calls per model before /readyz turns true")
     max_in_flight: int = Field(8, ge=1, description="requests admitted to inference routes; past it 503")
     retry_after_s: int = Field(1, ge=1, description="Retry-After sent with every 503")
-    max_body_bytes: int = Field(32 * 1024 * 1024, ge=1024, description="request body limit (413), counted on the stream")
+    max_body_bytes: int = Field(
+        32 * 1024 * 1024, ge=1024, description="request body limit (413), counted on the stream"
+    )
     max_pixels: int = Field(4096 * 4096, ge=1, description="per-image pixel limit (413), read from the header")
     depth_window_px: int = Field(5, ge=1, description="side of the window whose median depth is the grasp depth")
     api_key: SecretStr | None = Field(None, description="when set, X-API-Key or 'Authorization: Bearer' must match")

@@ -1,0 +1,113 @@
+"""Frame-pixel grasp -> camera and robot-base grasp (position, yaw, opening, orientation, validity).
+
+Follows the project conventions: pinhole deprojection at a robust (median) depth around the centre,
+p_base = T_base_camera @ p_cam, approach = optical axis in the base frame, gripper frame z = approach,
+x = closing axis, y = z x x, quaternion (x, y, z, w) by scipy. The closing axis is sign-flipped so that the
+quaternion and the yaw (wrapped to [-pi/2, pi/2)) describe the same grasp.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from service.postprocess import PixelGrasp, wrap_angle
+from service.preprocess import valid_depth_mask
+
+RIGID_TOL = 1e-3
+
+
+@dataclass(frozen=True)
+class Pinhole:
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    def deproject(self, u: float, v: float, z: float) -> np.ndarray:
+        return np.array([(u - self.cx) * z / self.fx, (v - self.cy) * z / self.fy, z])
+
+
+@dataclass(frozen=True)
+class RobotGrasp:
+    """A grasp in the camera frame and in the output frame (base, or camera when no extrinsics were given)."""
+
+    camera: np.ndarray
+    position: np.ndarray
+    yaw: float
+    width_m: float
+    quaternion: np.ndarray
+    approach: np.ndarray
+
+
+def rigid_transform(matrix: list[list[float]] | np.ndarray) -> np.ndarray:
+    """T_base_camera as 4x4 float64, or ValueError when it is not a rigid motion (conventions: tol 1e-3)."""
+    T = np.asarray(matrix, dtype=np.float64)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise ValueError("extrinsics must be a finite 4x4 matrix")
+    if np.abs(T[3] - (0, 0, 0, 1)).max() > RIGID_TOL:
+        raise ValueError("extrinsics' last row must be [0, 0, 0, 1]")
+    R = T[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > RIGID_TOL or abs(np.linalg.det(R) - 1) > RIGID_TOL:
+        raise ValueError("extrinsics' rotation must be orthonormal with determinant +1")
+    return T
+
+
+def centre_depth(depth_m: np.ndarray, u: float, v: float, window_px: int) -> float | None:
+    """Median of valid depth in a window around (u, v), widened up to 4x when the sensor left a hole there."""
+    h, w = depth_m.shape
+    col, row = int(round(u)), int(round(v))
+    for grow in (1, 2, 4):
+        half = max(1, window_px * grow // 2)
+        patch = depth_m[max(0, row - half) : row + half + 1, max(0, col - half) : col + half + 1]
+        good = patch[valid_depth_mask(patch)]
+        if good.size:
+            return float(np.median(good))
+    return None
+
+
+def closing_axis_camera(angle: float, cam: Pinhole) -> np.ndarray:
+    """Unit closing axis in the camera frame for an image angle (from +u towards -v) at any depth."""
+    axis = np.array([math.cos(angle) / cam.fx, -math.sin(angle) / cam.fy, 0.0])
+    return axis / np.linalg.norm(axis)
+
+
+def to_robot(grasp: PixelGrasp, z: float, cam: Pinhole, T_base_camera: np.ndarray) -> RobotGrasp:
+    """A frame-pixel grasp at depth z (metres) -> position, yaw, width, quaternion and approach in T's frame."""
+    du, dv = 0.5 * grasp.width_px * math.cos(grasp.angle), -0.5 * grasp.width_px * math.sin(grasp.angle)
+    p_cam = cam.deproject(grasp.u, grasp.v, z)
+    finger_a = cam.deproject(grasp.u - du, grasp.v - dv, z)
+    finger_b = cam.deproject(grasp.u + du, grasp.v + dv, z)
+    R, t = T_base_camera[:3, :3], T_base_camera[:3, 3]
+    approach = R @ np.array([0.0, 0.0, 1.0])
+    x_axis = R @ closing_axis_camera(grasp.angle, cam)
+    yaw_raw = math.atan2(x_axis[1], x_axis[0])
+    yaw = float(wrap_angle(yaw_raw))
+    if abs(yaw_raw - yaw) > 1e-9:
+        x_axis = -x_axis  # the same grasp turned by pi, so that the quaternion's x axis points along yaw
+    y_axis = np.cross(approach, x_axis)
+    quaternion = Rotation.from_matrix(np.column_stack([x_axis, y_axis, approach])).as_quat()
+    return RobotGrasp(
+        camera=p_cam,
+        position=R @ p_cam + t,
+        yaw=yaw,
+        width_m=float(np.linalg.norm(finger_b - finger_a)),
+        quaternion=quaternion,
+        approach=approach,
+    )
+
+
+def validity(
+    position: np.ndarray, workspace: tuple[list[float], list[float]] | None, table_z: float | None
+) -> str | None:
+    """Why a grasp is invalid by the paper's Algorithm 1 (outside the workspace, not above the table), or None."""
+    if workspace is not None:
+        lo, hi = workspace
+        if any(p < a or p > b for p, a, b in zip(position, lo, hi, strict=True)):
+            return "outside_workspace"
+    if table_z is not None and position[2] <= table_z:
+        return "below_table"
+    return None

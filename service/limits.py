@@ -1,0 +1,118 @@
+"""Pure ASGI middleware that protects the service before any request reaches the pipeline.
+
+- BodyLimit counts body bytes as they stream in and stops at the limit (413). Content-Length is only used to
+  refuse early; a lying or absent header is caught by the count.
+- ConcurrencyLimit sheds load past `max_in_flight` requests on inference routes with 503 + Retry-After, so a
+  burst queues a bounded amount of work instead of growing latency for everyone.
+- ApiKey compares the key in constant time (401 when configured and missing or wrong).
+Rejections are reported through a callback (metrics), never by printing.
+"""
+
+from __future__ import annotations
+
+import hmac
+import json
+import re
+from collections.abc import Callable, Iterable
+
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from service.errors import error_body, too_large
+
+OPEN_PATHS = frozenset({"/healthz", "/readyz", "/metrics", "/v2/health/live", "/v2/health/ready"})
+INFERENCE_PATHS = re.compile(r"^(/grasp|/v1/grasp|/v2/models/[^/]+(/versions/[^/]+)?/infer)$")
+
+
+async def send_error(
+    send: Send, status: int, code: str, message: str, field: str | None = None, headers: Iterable = ()
+) -> None:
+    body = json.dumps(error_body(code, message, field)).encode()
+    raw_headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
+    raw_headers += [(k.encode(), v.encode()) for k, v in headers]
+    await send({"type": "http.response.start", "status": status, "headers": raw_headers})
+    await send({"type": "http.response.body", "body": body})
+
+
+def header(scope: Scope, name: bytes) -> bytes | None:
+    for key, value in scope.get("headers", ()):
+        if key == name:
+            return value
+    return None
+
+
+class BodyLimit:
+    def __init__(self, app: ASGIApp, max_bytes: int, on_reject: Callable[[str], None]) -> None:
+        self.app, self.max_bytes, self.on_reject = app, max_bytes, on_reject
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        declared = header(scope, b"content-length")
+        if declared is not None and declared.isdigit() and int(declared) > self.max_bytes:
+            self.on_reject("body_too_large")
+            await send_error(send, 413, "too_large", f"body exceeds {self.max_bytes} bytes", "body")
+            return
+        received = 0
+
+        async def counted() -> Message:
+            nonlocal received
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > self.max_bytes:
+                    self.on_reject("body_too_large")
+                    raise too_large(f"body exceeds {self.max_bytes} bytes", "body")
+            return message
+
+        await self.app(scope, counted, send)
+
+
+class ConcurrencyLimit:
+    def __init__(
+        self, app: ASGIApp, max_in_flight: int, retry_after_s: int, on_reject: Callable[[str], None]
+    ) -> None:
+        self.app, self.max_in_flight, self.retry_after_s, self.on_reject = app, max_in_flight, retry_after_s, on_reject
+        self.in_flight = 0
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or not INFERENCE_PATHS.match(scope["path"]):
+            await self.app(scope, receive, send)
+            return
+        if self.in_flight >= self.max_in_flight:
+            self.on_reject("overloaded")
+            await send_error(
+                send, 503, "overloaded", f"{self.in_flight} requests in flight; retry later", None,
+                [("retry-after", str(self.retry_after_s))],
+            )
+            return
+        self.in_flight += 1
+        try:
+            await self.app(scope, receive, send)
+        finally:
+            self.in_flight -= 1
+
+
+class ApiKey:
+    def __init__(self, app: ASGIApp, key: str, on_reject: Callable[[str], None]) -> None:
+        self.app, self.key, self.on_reject = app, key.encode(), on_reject
+
+    def _presented(self, scope: Scope) -> bytes:
+        key = header(scope, b"x-api-key")
+        if key is not None:
+            return key
+        auth = header(scope, b"authorization") or b""
+        return auth[7:] if auth[:7].lower() == b"bearer " else b""
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope["path"] in OPEN_PATHS:
+            await self.app(scope, receive, send)
+            return
+        if not hmac.compare_digest(self._presented(scope), self.key):
+            self.on_reject("unauthorized")
+            await send_error(
+                send, 401, "unauthorized", "missing or wrong API key (X-API-Key or Authorization: Bearer)", None,
+                [("www-authenticate", "Bearer")],
+            )
+            return
+        await self.app(scope, receive, send)

@@ -1,0 +1,206 @@
+"""One grasp request from raw body bytes to the response: decode -> validate -> preprocess -> ORT ->
+postprocess -> frame pixels -> geometry -> validity.
+
+Runs entirely in one worker thread (off the event loop) so the stages add no hand-offs between threads.
+Pre- and postprocessing are the shared seam (`service.preprocess`, `service.postprocess`) that training and
+evaluation use too; nothing here re-implements them. `timing_ms.total` is the paper's planning time: from the
+raw bytes received to the 5D grasp; optional extras (maps, overlay) are made after it.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import time
+from concurrent.futures import Executor, ThreadPoolExecutor, wait
+from dataclasses import dataclass, replace
+
+import cv2
+import numpy as np
+
+from service.body import GraspInput, parse_body
+from service.decode import decode_depth, decode_rgb
+from service.errors import invalid
+from service.geometry import Pinhole, centre_depth, rigid_transform, to_robot, validity
+from service.metrics import Metrics
+from service.overlay import overlay_png
+from service.postprocess import PixelGrasp, decode_grasps, smooth_maps
+from service.preprocess import Crop, NoValidDepth, choose_crop, preprocess, valid_depth_mask
+from service.registry import LoadedModel, Registry
+from service.settings import Settings
+
+
+class Stopwatch:
+    def __init__(self, t0: float) -> None:
+        self.t0 = self.last = t0
+        self.ms: dict[str, float] = {}
+
+    def lap(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.ms[stage] = round((now - self.last) * 1000, 3)
+        self.last = now
+
+    def total(self) -> None:
+        self.ms["total"] = round((time.perf_counter() - self.t0) * 1000, 3)
+
+
+@dataclass
+class Frame:
+    """A decoded, validated request: metric depth, optional RGB, camera and options."""
+
+    depth_m: np.ndarray
+    rgb: np.ndarray | None
+    camera: Pinhole
+    T_base_camera: np.ndarray | None
+    request: GraspInput
+
+
+def decode_frame(req: GraspInput, max_pixels: int, side: Executor) -> Frame:
+    """Decode and validate; the colour image decodes on a side thread meanwhile (OpenCV releases the GIL)."""
+    r = req.rgb
+    rgb_job = side.submit(decode_rgb, r.data, r.encoding, r.width, r.height, max_pixels) if r is not None else None
+    d = req.depth
+    try:
+        depth_m = decode_depth(d.data, d.encoding, req.depth_scale, d.width, d.height, max_pixels)
+    except Exception:
+        if rgb_job is not None:
+            wait([rgb_job])  # the depth error is the one reported; the colour job is only waited for
+        raise
+    rgb = rgb_job.result() if rgb_job is not None else None
+    if rgb is not None:
+        if rgb.shape[:2] != depth_m.shape:
+            raise invalid(f"rgb is {rgb.shape[1]}x{rgb.shape[0]} but depth is {depth_m.shape[1]}x{depth_m.shape[0]}",
+                          "rgb", "size_mismatch")
+    height, width = depth_m.shape
+    k = req.intrinsics
+    for name, declared, actual in (("width", k.width, width), ("height", k.height, height)):
+        if declared is not None and declared != actual:
+            raise invalid(f"intrinsics {name} {declared} but the image has {actual}", f"intrinsics.{name}",
+                          "size_mismatch")
+    if not valid_depth_mask(depth_m).any():
+        raise invalid("depth has no valid reading (all zero, NaN or inf)", "depth", "no_valid_depth")
+    T = None
+    if req.extrinsics is not None:
+        try:
+            T = rigid_transform(req.extrinsics)
+        except ValueError as exc:
+            raise invalid(str(exc), "extrinsics", "non_rigid") from exc
+    else:
+        for name in ("workspace", "table_z"):
+            if getattr(req.options, name) is not None:
+                raise invalid(f"{name} is in the base frame and needs extrinsics", f"options.{name}")
+    return Frame(depth_m, rgb, Pinhole(*k.pinhole()), T, req)
+
+
+def model_input(frame: Frame, model: LoadedModel) -> tuple[np.ndarray, Crop]:
+    cfg = model.manifest.preprocess
+    height, width = frame.depth_m.shape
+    try:
+        crop = choose_crop(height, width, cfg, frame.request.options.roi)
+    except ValueError as exc:
+        raise invalid(str(exc), "options.roi", "roi_outside_frame") from exc
+    try:
+        x = preprocess(frame.depth_m, frame.rgb, model.manifest.mode, cfg, crop)
+    except NoValidDepth as exc:
+        raise invalid(str(exc), "depth", "no_valid_depth") from exc
+    return x, crop
+
+
+def to_frame_pixels(g: PixelGrasp, crop: Crop) -> PixelGrasp:
+    """Map-pixel grasp -> frame pixels; the crop is square, so the angle is unchanged and widths scale."""
+    u, v = crop.model_to_frame(g.u, g.v)
+    return replace(g, u=u, v=v, width_px=g.width_px / crop.scale)
+
+
+def grasp_json(g: PixelGrasp, frame: Frame, window_px: int) -> dict:
+    options = frame.request.options
+    z = centre_depth(frame.depth_m, g.u, g.v, window_px)
+    reason = None
+    if z is None:  # a hole wider than the widened window: answer with the scene's median and flag it
+        reason, z = "no_depth", float(np.median(frame.depth_m[valid_depth_mask(frame.depth_m)]))
+    T = frame.T_base_camera if frame.T_base_camera is not None else np.eye(4)
+    r = to_robot(g, z, frame.camera, T)
+    if reason is None:
+        box = (options.workspace.min, options.workspace.max) if options.workspace is not None else None
+        reason = validity(r.position, box, options.table_z)
+    return {
+        "quality": round(g.quality, 6),
+        "valid": reason is None,
+        "reason": reason,
+        "pixel": {"u": g.u, "v": g.v, "angle": g.angle, "width_px": g.width_px},
+        "camera": dict(zip("xyz", map(float, r.camera), strict=True)),
+        "robot": {
+            **dict(zip("xyz", map(float, r.position), strict=True)),
+            "yaw": r.yaw,
+            "width_m": r.width_m,
+            "quaternion": [float(q) for q in r.quaternion],
+            "approach": [float(a) for a in r.approach],
+        },
+    }
+
+
+def encode_maps(outputs: dict[str, np.ndarray], model: LoadedModel, crop: Crop, fmt: str) -> dict:
+    q, angle, width_px = smooth_maps(
+        outputs["q"][0, 0], outputs["cos2"][0, 0], outputs["sin2"][0, 0], outputs["width"][0, 0],
+        model.manifest.postprocess,
+    )
+    ranges = {"q": (q, 0.0, 1.0), "angle": (angle, -np.pi / 2, np.pi / 2), "width_px": (width_px, 0.0, None)}
+    maps: dict = {"format": fmt, "crop": {"x0": crop.x0, "y0": crop.y0, "size": crop.size, "out_size": crop.out_size}}
+    for name, (values, low, high) in ranges.items():
+        if fmt == "npy":
+            buf = io.BytesIO()
+            np.save(buf, values.astype(np.float32), allow_pickle=False)
+            maps[name] = {"data": base64.b64encode(buf.getvalue()).decode(), "offset": 0.0, "scale": 1.0}
+            continue
+        top = float(values.max()) if high is None else high
+        scale = max(top - low, 1e-9) / 65535.0
+        stored = np.clip(np.round((values - low) / scale), 0, 65535).astype(np.uint16)
+        ok, buf = cv2.imencode(".png", stored)
+        maps[name] = {"data": base64.b64encode(buf.tobytes()).decode(), "offset": float(low), "scale": scale}
+    return maps
+
+
+class GraspPipeline:
+    def __init__(self, registry: Registry, settings: Settings, metrics: Metrics) -> None:
+        self.registry, self.settings, self.metrics = registry, settings, metrics
+        self.side = ThreadPoolExecutor(settings.inference_workers, thread_name_prefix="grasp-decode")
+
+    def close(self) -> None:
+        self.side.shutdown(wait=True)
+
+    def run(self, body: bytes, content_type: bytes, t0: float) -> dict:
+        """Raw body -> response dict; t0 is when the last body byte arrived."""
+        clock = Stopwatch(t0)
+        req = parse_body(body, content_type)
+        frame = decode_frame(req, self.settings.max_pixels, self.side)
+        model = self.registry.choose(req.options.mode, frame.rgb is not None)
+        clock.lap("decode")
+        x, crop = model_input(frame, model)
+        clock.lap("preprocess")
+        outputs = model.infer(x[None])
+        clock.lap("inference")
+        m = model.manifest
+        found = decode_grasps(
+            outputs["q"][0, 0], outputs["cos2"][0, 0], outputs["sin2"][0, 0], outputs["width"][0, 0],
+            m.postprocess, top_k=req.options.top_k, min_quality=req.options.min_quality,
+        )
+        pixel = [to_frame_pixels(g, crop) for g in found if np.isfinite([g.u, g.v, g.angle, g.width_px]).all()]
+        grasps = [grasp_json(g, frame, self.settings.depth_window_px) for g in pixel]
+        drawn = list(zip(pixel, (g["valid"] for g in grasps), strict=True))
+        if req.options.drop_invalid:
+            drawn = [d for d in drawn if d[1]]
+            grasps = [g for g in grasps if g["valid"]]
+        clock.lap("postprocess")
+        clock.total()
+        self.metrics.observe_stages(m.name, clock.ms)
+        response: dict = {
+            "grasps": grasps,
+            "frame": "base" if frame.T_base_camera is not None else "camera",
+            "model": {"name": m.name, "mode": m.mode, "version": m.version, "sha256": m.sha256},
+            "timing_ms": clock.ms,
+        }
+        if req.options.return_maps:
+            response["maps"] = encode_maps(outputs, model, crop, req.options.maps_format)
+        if req.options.return_overlay:
+            response["overlay"] = base64.b64encode(overlay_png(frame.depth_m, frame.rgb, drawn)).decode()
+        return response

@@ -1,0 +1,141 @@
+"""The loaded models: every NAME.onnx + NAME.json pair of one folder, checked, opened and warmed up.
+
+A model is trusted only through its manifest: the sha256 must match the ONNX bytes and the session's input and
+outputs must match the names, channels and size the manifest declares. Anything wrong is a `problem` (one log
+line each); the app is ready only when there is at least one model and no problem, so a broken deployment
+fails its readiness probe instead of quietly serving a fallback.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+
+from service.errors import invalid
+from service.manifest import Manifest, ManifestError
+from service.settings import Settings
+
+log = logging.getLogger("service.registry")
+
+# Default model per channel set sent: more channels first (the paper's RGB-D network beats depth-only).
+PREFERENCE = {True: ("rgbd", "grey_depth", "depth"), False: ("depth",)}
+
+
+@dataclass
+class LoadedModel:
+    manifest: Manifest
+    session: ort.InferenceSession
+    onnx_path: Path
+
+    @property
+    def name(self) -> str:
+        return self.manifest.name
+
+    def infer(self, batch: np.ndarray) -> dict[str, np.ndarray]:
+        """[N, C, S, S] float32 -> {output name: [N, 1, S, S]}."""
+        names = self.manifest.output_names
+        outputs = self.session.run(names, {self.manifest.input_name: batch})
+        return dict(zip(names, outputs, strict=True))
+
+
+def session_options(settings: Settings) -> ort.SessionOptions:
+    """Explicit threads: ORT would otherwise size its pool to the host, oversubscribing a pinned container."""
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = settings.intra_op_threads
+    options.inter_op_num_threads = 1
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    options.add_session_config_entry("session.intra_op.allow_spinning", "1" if settings.allow_spinning else "0")
+    options.add_session_config_entry("session.inter_op.allow_spinning", "0")
+    return options
+
+
+def check_signature(session: ort.InferenceSession, manifest: Manifest) -> None:
+    inputs = session.get_inputs()
+    if len(inputs) != 1 or inputs[0].name != manifest.input_name:
+        raise ManifestError(f"model input {[i.name for i in inputs]} is not [{manifest.input_name!r}]")
+    shape = inputs[0].shape
+    expected = [manifest.n_channels, manifest.input_size, manifest.input_size]
+    if len(shape) != 4 or any(isinstance(d, int) and d != e for d, e in zip(shape[1:], expected, strict=True)):
+        raise ManifestError(f"model input shape {shape} does not fit [N, {', '.join(map(str, expected))}]")
+    outputs = {o.name for o in session.get_outputs()}
+    missing = [n for n in manifest.output_names if n not in outputs]
+    if missing:
+        raise ManifestError(f"model lacks outputs {missing}")
+
+
+def load_model(manifest_path: Path, settings: Settings) -> LoadedModel:
+    manifest = Manifest.load(manifest_path)
+    onnx_path = manifest.verify(manifest_path)
+    try:
+        session = ort.InferenceSession(str(onnx_path), session_options(settings), providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own untyped errors for unreadable graphs
+        raise ManifestError(f"{onnx_path}: onnxruntime cannot open it: {exc}") from exc
+    check_signature(session, manifest)
+    model = LoadedModel(manifest, session, onnx_path)
+    blank = np.zeros((1, manifest.n_channels, manifest.input_size, manifest.input_size), np.float32)
+    for _ in range(settings.warmup_runs):
+        model.infer(blank)
+    return model
+
+
+@dataclass
+class Registry:
+    models: dict[str, LoadedModel] = field(default_factory=dict)
+    problems: list[str] = field(default_factory=list)
+
+    @classmethod
+    def load(cls, model_dir: Path, settings: Settings) -> Registry:
+        registry = cls()
+        manifests = sorted(Path(model_dir).glob("*.json")) if Path(model_dir).is_dir() else []
+        if not manifests:
+            registry.problems.append(f"no model manifests (*.json beside *.onnx) in {model_dir}")
+        for path in manifests:
+            try:
+                model = load_model(path, settings)
+            except ManifestError as exc:
+                registry.problems.append(f"{path.name}: {exc}")
+                continue
+            if model.name in registry.models:
+                registry.problems.append(f"{path.name}: duplicate model name {model.name!r}")
+                continue
+            registry.models[model.name] = model
+        for problem in registry.problems:
+            log.error("model not loaded: %s", problem)
+        for model in registry.models.values():
+            log.info("model ready: %s (%s, sha256 %s)", model.name, model.manifest.mode, model.manifest.sha256[:12])
+        return registry
+
+    @property
+    def ready(self) -> bool:
+        return bool(self.models) and not self.problems
+
+    def by_mode(self, mode: str) -> LoadedModel | None:
+        return next((m for m in self.models.values() if m.manifest.mode == mode), None)
+
+    def default_for(self, has_rgb: bool) -> LoadedModel | None:
+        for mode in PREFERENCE[has_rgb]:
+            model = self.by_mode(mode)
+            if model is not None:
+                return model
+        return None
+
+    def choose(self, mode: str | None, has_rgb: bool) -> LoadedModel:
+        """The model a request asked for, or the best one for the channels it sent (422 when none fits)."""
+        if mode is None:
+            model = self.default_for(has_rgb)
+            if model is None:
+                raise invalid(f"no loaded model takes {'rgb + depth' if has_rgb else 'depth only'}", "options.mode",
+                              "no_model")
+            return model
+        model = self.by_mode(mode)
+        if model is None:
+            loaded = sorted({m.manifest.mode for m in self.models.values()})
+            raise invalid(f"no model for mode {mode!r} is loaded (loaded: {loaded})", "options.mode", "unknown_mode")
+        if mode != "depth" and not has_rgb:
+            raise invalid(f"mode {mode} needs an rgb image", "rgb", "missing_rgb")
+        return model

@@ -1,0 +1,291 @@
+"""Request and response models of the HTTP API, with the exact field names of the v1 contract.
+
+Only shape and value checks that need no image live here (finite, positive, lengths); checks that need the
+decoded frame (sizes, roi inside the frame, rigid extrinsics) run in the pipeline. Units are in the names or the
+field descriptions; frames follow the project conventions (camera = optical frame, base = REP-103).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+Row4 = Annotated[list[Finite], Field(min_length=4, max_length=4)]
+Mode = Literal["depth", "grey_depth", "rgbd"]
+Side = Annotated[int, Field(ge=1, le=1 << 16)]
+
+ENCODING_HELP = (
+    "png | tiff | npy | jpeg (rgb only), or a ROS encoding for raw row-major bytes: 16UC1 / 32FC1 (depth), "
+    "rgb8 (rgb), which need width and height. Omitted: sniffed from the file's magic bytes."
+)
+
+
+class DepthImage(BaseModel):
+    data: str = Field(description="base64 of the image file (PNG 16-bit, TIFF float32, NPY) or of raw bytes")
+    encoding: str | None = Field(None, description=ENCODING_HELP, examples=["png"])
+    depth_scale: Positive | None = Field(
+        None, description="metres per stored unit; default 0.001 for 16-bit, 1.0 for float32"
+    )
+    width: Side | None = None
+    height: Side | None = None
+
+
+class RgbImage(BaseModel):
+    data: str = Field(description="base64 of an 8-bit PNG / JPEG, or raw rgb8 bytes; registered to depth")
+    encoding: str | None = Field(None, description=ENCODING_HELP, examples=["png"])
+    width: Side | None = None
+    height: Side | None = None
+
+
+class Intrinsics(BaseModel):
+    """Pinhole intrinsics in pixels of the frame as sent: {fx, fy, cx, cy} or ROS CameraInfo.K (row-major 3x3)."""
+
+    fx: Positive | None = None
+    fy: Positive | None = None
+    cx: Finite | None = None
+    cy: Finite | None = None
+    K: Annotated[list[Finite], Field(min_length=9, max_length=9)] | None = None
+    width: Side | None = Field(None, description="checked against the image when given")
+    height: Side | None = Field(None, description="checked against the image when given")
+
+    @model_validator(mode="after")
+    def _complete(self) -> Intrinsics:
+        if self.K is not None:
+            k = self.K
+            if k[0] <= 0 or k[4] <= 0:
+                raise ValueError("K[0] (fx) and K[4] (fy) must be positive")
+            if abs(k[6]) > 1e-9 or abs(k[7]) > 1e-9 or abs(k[8] - 1) > 1e-9:
+                raise ValueError("K's last row must be [0, 0, 1]")
+        elif None in (self.fx, self.fy, self.cx, self.cy):
+            raise ValueError("give fx, fy, cx and cy, or K")
+        return self
+
+    def pinhole(self) -> tuple[float, float, float, float]:
+        """(fx, fy, cx, cy) whichever way they were sent."""
+        if self.K is not None:
+            return self.K[0], self.K[4], self.K[2], self.K[5]
+        return self.fx, self.fy, self.cx, self.cy  # type: ignore[return-value]
+
+
+class Workspace(BaseModel):
+    """Axis-aligned box in the base frame, metres; grasps outside are invalid (paper's Algorithm 1)."""
+
+    min: Vec3
+    max: Vec3
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Workspace:
+        if any(lo > hi for lo, hi in zip(self.min, self.max, strict=True)):
+            raise ValueError("workspace min must not exceed max")
+        return self
+
+
+class Options(BaseModel):
+    mode: Mode | None = Field(None, description="which model; default: best loaded model for the channels sent")
+    roi: Annotated[list[int], Field(min_length=4, max_length=4)] | None = Field(
+        None, description="[x, y, w, h] in frame pixels; the model sees the square around it"
+    )
+    top_k: int = Field(1, ge=1, le=100, description="grasps returned, best first, after non-maximum suppression")
+    min_quality: float = Field(0.0, ge=0.0, le=1.0)
+    workspace: Workspace | None = None
+    table_z: Finite | None = Field(None, description="base-frame z of the table; grasps not above it are invalid")
+    drop_invalid: bool = Field(False, description="drop invalid grasps instead of flagging them")
+    return_maps: bool = Field(False, description="return the Q / angle / width maps (model-input pixels)")
+    maps_format: Literal["png", "npy"] = Field("png", description="png: 16-bit with offset/scale; npy: float32")
+    return_overlay: bool = Field(False, description="return a PNG of the frame with the grasps drawn")
+
+
+Extrinsics = Annotated[list[Row4], Field(min_length=4, max_length=4, description="T_base_camera, 4x4 row-major")]
+
+
+class GraspRequest(BaseModel):
+    """The application/json request: images base64-encoded inside."""
+
+    depth: DepthImage
+    rgb: RgbImage | None = None
+    intrinsics: Intrinsics
+    extrinsics: Extrinsics | None = None
+    options: Options = Field(default_factory=Options)
+
+
+class GraspMeta(BaseModel):
+    """The multipart `request` part: the JSON request minus the images, depth fields at the top level."""
+
+    depth_scale: Positive | None = Field(None, description="as depth.depth_scale")
+    encoding: str | None = Field(None, description="depth encoding; " + ENCODING_HELP)
+    width: Side | None = Field(None, description="frame width, needed by raw encodings")
+    height: Side | None = Field(None, description="frame height, needed by raw encodings")
+    rgb_encoding: str | None = Field(None, description="rgb encoding; sniffed when omitted")
+    intrinsics: Intrinsics
+    extrinsics: Extrinsics | None = None
+    options: Options = Field(default_factory=Options)
+
+
+class PixelOut(BaseModel):
+    u: float = Field(description="column of the grasp centre, frame pixels")
+    v: float = Field(description="row of the grasp centre, frame pixels")
+    angle: float = Field(description="closing axis, rad in [-pi/2, pi/2), from +u towards -v")
+    width_px: float = Field(description="finger opening, frame pixels")
+
+
+class CameraOut(BaseModel):
+    x: float
+    y: float
+    z: float
+
+
+class RobotOut(BaseModel):
+    x: float
+    y: float
+    z: float
+    yaw: float = Field(description="closing axis in the x-y plane from +x towards +y, rad in [-pi/2, pi/2)")
+    width_m: float
+    quaternion: list[float] = Field(description="gripper orientation (x, y, z, w): z = approach, x = closing axis")
+    approach: list[float] = Field(description="unit approach direction (the optical axis)")
+
+
+class GraspOut(BaseModel):
+    quality: float
+    valid: bool
+    reason: str | None = Field(None, description="why the grasp is invalid: no_depth, outside_workspace, below_table")
+    pixel: PixelOut
+    camera: CameraOut
+    robot: RobotOut
+
+
+class ModelRef(BaseModel):
+    name: str
+    mode: str
+    version: str
+    sha256: str
+
+
+class Timing(BaseModel):
+    """Milliseconds per stage; total is the paper's planning time, raw bytes received to 5D grasp."""
+
+    decode: float
+    preprocess: float
+    inference: float
+    postprocess: float
+    total: float
+
+
+class EncodedMap(BaseModel):
+    data: str = Field(description="base64 PNG (16-bit) or NPY (float32)")
+    offset: float = Field(description="value = offset + scale * stored")
+    scale: float
+
+
+class CropOut(BaseModel):
+    x0: int
+    y0: int
+    size: int
+    out_size: int
+
+
+class MapsOut(BaseModel):
+    """Smoothed maps in model-input pixels; frame pixel = (model + 0.5) * size / out_size - 0.5 + (x0, y0)."""
+
+    format: Literal["png", "npy"]
+    crop: CropOut
+    q: EncodedMap
+    angle: EncodedMap
+    width_px: EncodedMap
+
+
+class GraspResponse(BaseModel):
+    grasps: list[GraspOut]
+    frame: Literal["base", "camera"] = Field(description="frame of `robot`: camera when no extrinsics were sent")
+    model: ModelRef
+    timing_ms: Timing
+    maps: MapsOut | None = None
+    overlay: str | None = Field(None, description="base64 PNG of the frame with the grasps drawn")
+
+
+class ErrorBody(BaseModel):
+    code: str
+    message: str
+    field: str | None = None
+
+
+class ErrorResponse(BaseModel):
+    error: ErrorBody
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+
+
+class Readiness(BaseModel):
+    ready: bool
+    models: list[str]
+    reason: str | None = None
+
+
+class ModelInfo(BaseModel):
+    model_config = ConfigDict(protected_namespaces=())
+
+    name: str
+    mode: str
+    version: str
+    sha256: str
+    channels: list[str]
+    input_size: int
+    arch: str
+    parameters: int
+    default_for: list[str] = Field(description="channel sets for which this model is the default")
+    manifest: dict = Field(description="the full manifest: preprocessing, training data, measured accuracy")
+
+
+class ModelList(BaseModel):
+    models: list[ModelInfo]
+
+
+class V2Live(BaseModel):
+    live: bool
+
+
+class V2Ready(BaseModel):
+    ready: bool
+
+
+class V2TensorMeta(BaseModel):
+    name: str
+    datatype: str
+    shape: list[int]
+
+
+class V2ModelMetadata(BaseModel):
+    name: str
+    versions: list[str]
+    platform: str
+    inputs: list[V2TensorMeta]
+    outputs: list[V2TensorMeta]
+
+
+class V2Tensor(BaseModel):
+    name: str
+    shape: Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=1, max_length=8)]
+    datatype: str
+    data: list[Finite] = Field(description="flattened row-major values")
+
+
+class V2RequestedOutput(BaseModel):
+    name: str
+
+
+class V2InferRequest(BaseModel):
+    id: str | None = None
+    inputs: Annotated[list[V2Tensor], Field(min_length=1, max_length=1)]
+    outputs: list[V2RequestedOutput] | None = None
+
+
+class V2InferResponse(BaseModel):
+    model_name: str
+    model_version: str
+    id: str | None = None
+    outputs: list[V2Tensor]

@@ -1,0 +1,158 @@
+"""Tiny ONNX models with the real I/O names and shapes, built here with onnx.helper, and a synthetic scene.
+
+The default model's Q map is 1 - normalised depth (nearest surface best), so a box on a table attracts the
+grasp like a trained network would; `constant_maps` models output fixed maps for exact geometry checks.
+Everything is written to pytest's tmp dirs, never into service/models.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import onnx
+import pytest
+from fastapi.testclient import TestClient
+from onnx import TensorProto, helper, numpy_helper
+
+from service.app import create_app
+from service.manifest import MODES, Manifest, sha256_file
+from service.settings import Settings
+
+SIZE = 304
+OUTPUTS = ("q", "cos2", "sin2", "width")
+
+
+def _const(name: str, array: np.ndarray) -> onnx.TensorProto:
+    return numpy_helper.from_array(np.asarray(array, np.float32), name)
+
+
+def build_model(
+    directory: Path, name: str, mode: str, q: np.ndarray | None = None, angle: float = 0.0, width_px: float = 60.0
+) -> Path:
+    """NAME.onnx + NAME.json in directory. q: fixed [304, 304] Q map, or None for Q = 1 - depth channel."""
+    channels = MODES[mode]
+    nodes = [
+        helper.make_node("Slice", ["input", "c0", "c1", "axis1"], ["depth"]),
+        helper.make_node("Mul", ["depth", "zero"], ["blank"]),
+        helper.make_node("Add", ["blank", "cos_val"], ["cos2"]),
+        helper.make_node("Add", ["blank", "sin_val"], ["sin2"]),
+        helper.make_node("Add", ["blank", "width_val"], ["width"]),
+    ]
+    inits = [
+        numpy_helper.from_array(np.array([channels - 1], np.int64), "c0"),
+        numpy_helper.from_array(np.array([channels], np.int64), "c1"),
+        numpy_helper.from_array(np.array([1], np.int64), "axis1"),
+        _const("zero", 0.0),
+        _const("cos_val", np.cos(2 * angle)),
+        _const("sin_val", np.sin(2 * angle)),
+        _const("width_val", width_px / 150.0),
+    ]
+    if q is None:
+        nodes.append(helper.make_node("Sub", ["one", "depth"], ["q"]))
+        inits.append(_const("one", 1.0))
+    else:
+        nodes.append(helper.make_node("Add", ["blank", "q_val"], ["q"]))
+        inits.append(_const("q_val", np.asarray(q, np.float32)[None, None]))
+    inputs = [helper.make_tensor_value_info("input", TensorProto.FLOAT, ["N", channels, SIZE, SIZE])]
+    outputs = [helper.make_tensor_value_info(n, TensorProto.FLOAT, ["N", 1, SIZE, SIZE]) for n in OUTPUTS]
+    graph = helper.make_graph(nodes, name, inputs, outputs, inits)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)], ir_version=8)
+    onnx.checker.check_model(model)
+    onnx_path = directory / f"{name}.onnx"
+    onnx.save(model, onnx_path)
+    manifest = Manifest(
+        name=name, mode=mode, onnx_file=onnx_path.name, sha256=sha256_file(onnx_path), version="test-1",
+        arch="test_constant" if q is not None else "test_nearest", training={"data": "none (test model)"},
+        evaluation={"image_wise_accuracy": None},
+    )
+    manifest.save(directory / f"{name}.json")
+    return onnx_path
+
+
+def peak_map(row: int, col: int, sigma: float = 3.0) -> np.ndarray:
+    rr, cc = np.mgrid[0:SIZE, 0:SIZE]
+    return np.exp(-((rr - row) ** 2 + (cc - col) ** 2) / (2 * sigma**2)).astype(np.float32)
+
+
+@pytest.fixture(scope="session")
+def model_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    directory = tmp_path_factory.mktemp("models")
+    build_model(directory, "tiny_depth", "depth")
+    build_model(directory, "tiny_rgbd", "rgbd")
+    return directory
+
+
+def make_client(model_dir: Path, **overrides) -> TestClient:
+    settings = {"warmup_runs": 1, "intra_op_threads": 1, **overrides}
+    return TestClient(create_app(Settings(model_dir=model_dir, **settings)))
+
+
+@pytest.fixture(scope="module")
+def client(model_dir: Path):
+    with make_client(model_dir) as c:
+        yield c
+
+
+def scene_frame(h: float = 0.45, w: int = 640, hh: int = 480):
+    """Top-down frame: table h below the camera, a 4 x 10 x 3 cm box in the middle (as the acceptance check)."""
+    fx, fy, cx, cy = 474.0, 471.0, w / 2, hh / 2
+    depth = np.full((hh, w), h, np.float32)
+    u0, v0 = int(cx), int(cy)
+    bw, bl = int(0.04 * fx / h), int(0.10 * fy / h)
+    depth[v0 - bl // 2 : v0 + bl // 2, u0 - bw // 2 : u0 + bw // 2] = h - 0.03
+    depth += np.random.default_rng(0).normal(0, 0.001, depth.shape).astype(np.float32)
+    rgb = np.full((hh, w, 3), 180, np.uint8)
+    rgb[v0 - bl // 2 : v0 + bl // 2, u0 - bw // 2 : u0 + bw // 2] = (200, 40, 40)
+    K = {"fx": fx, "fy": fy, "cx": cx, "cy": cy}
+    T = [[1, 0, 0, 0.5], [0, -1, 0, 0.0], [0, 0, -1, h], [0, 0, 0, 1]]
+    return depth, rgb, K, T
+
+
+def png16(depth_m: np.ndarray) -> bytes:
+    return cv2.imencode(".png", np.clip(depth_m * 1000, 0, 65535).astype(np.uint16))[1].tobytes()
+
+
+def png8(rgb: np.ndarray) -> bytes:
+    return cv2.imencode(".png", rgb[:, :, ::-1])[1].tobytes()
+
+
+def b64(data: bytes) -> str:
+    return base64.b64encode(data).decode()
+
+
+def json_body(depth, rgb, K, T, **options) -> dict:
+    body = {
+        "depth": {"data": b64(png16(depth)), "encoding": "png", "depth_scale": 0.001},
+        "intrinsics": K,
+        "extrinsics": T,
+        "options": options,
+    }
+    if rgb is not None:
+        body["rgb"] = {"data": b64(png8(rgb)), "encoding": "png"}
+    return body
+
+
+def multipart(depth_bytes: bytes, rgb_bytes: bytes | None, meta: dict) -> dict:
+    files = {"depth": ("depth.png", depth_bytes, "application/octet-stream")}
+    if rgb_bytes is not None:
+        files["rgb"] = ("rgb.png", rgb_bytes, "application/octet-stream")
+    return {"files": files, "data": {"request": json.dumps(meta)}}
+
+
+@pytest.fixture(scope="session")
+def scene():
+    return scene_frame()
+
+
+@pytest.fixture(scope="session")
+def kit() -> SimpleNamespace:
+    """The helpers above, for test modules (importlib mode gives them no import path to this file)."""
+    return SimpleNamespace(
+        build_model=build_model, peak_map=peak_map, make_client=make_client, scene_frame=scene_frame,
+        png16=png16, png8=png8, b64=b64, json_body=json_body, multipart=multipart,
+    )

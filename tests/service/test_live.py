@@ -1,0 +1,122 @@
+"""The real server: the Dockerfile's exact CMD on a loopback port, called over HTTP; the Dockerfile itself is
+linted with hadolint; and the runtime never imports torch."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+DOCKERFILE = ROOT / "Dockerfile"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def dockerfile_cmd() -> list[str]:
+    lines = [line for line in DOCKERFILE.read_text().splitlines() if line.startswith("CMD ")]
+    assert len(lines) == 1
+    return json.loads(lines[0][4:])
+
+
+def test_dockerfile_passes_hadolint():
+    hadolint = shutil.which("hadolint") or str(Path(sys.executable).parent / "hadolint")
+    result = subprocess.run([hadolint, str(DOCKERFILE)], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_dockerfile_is_slim_non_root_and_checks_health():
+    lines = DOCKERFILE.read_text().splitlines()
+    assert "FROM python:3.11-slim" in lines
+    assert any('".[serve]"' in line for line in lines if line.startswith("RUN pip install"))
+    assert "USER 10001:10001" in lines and "EXPOSE 8000" in lines
+    assert any(line.startswith("HEALTHCHECK") for line in lines) and "/healthz" in DOCKERFILE.read_text()
+    assert dockerfile_cmd() == ["python", "-m", "service", "--host", "0.0.0.0", "--port", "8000"]
+
+
+def test_runtime_does_not_import_torch():
+    code = "import sys, service.app, service.__main__; print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
+
+
+def test_cli_help_explains_itself():
+    out = subprocess.run([sys.executable, "-m", "service", "--help"], capture_output=True, text=True, cwd=ROOT,
+                         timeout=120)
+    assert out.returncode == 0 and "--models" in out.stdout and "GRASP_" in out.stdout
+
+
+@pytest.fixture(scope="module")
+def live_server(model_dir):
+    """The Dockerfile's CMD with this interpreter, bound to loopback on a free port."""
+    argv = [sys.executable, *dockerfile_cmd()[1:]]
+    argv[argv.index("--host") + 1] = "127.0.0.1"
+    port = _free_port()
+    argv[argv.index("--port") + 1] = str(port)
+    env = {**os.environ, "GRASP_MODEL_DIR": str(model_dir), "GRASP_INTRA_OP_THREADS": "1", "GRASP_WARMUP_RUNS": "1"}
+    proc = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    url = f"http://127.0.0.1:{port}"
+    deadline = time.time() + 60
+    while time.time() < deadline:
+        if proc.poll() is not None:
+            pytest.fail(f"server exited: {proc.stdout.read()}")
+        try:
+            if httpx.get(url + "/readyz", timeout=1).status_code == 200:
+                break
+        except httpx.TransportError:
+            time.sleep(0.2)
+    else:
+        proc.kill()
+        pytest.fail("server not ready in 60 s")
+    yield url, proc
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait(10)
+
+
+def test_live_server_answers_json_and_multipart_alike(live_server, kit, scene):
+    url, _ = live_server
+    depth, rgb, K, T = scene
+    with httpx.Client(base_url=url, timeout=30) as http:
+        a = http.post("/grasp", json=kit.json_body(depth, rgb, K, T), headers={"x-request-id": "live-1"})
+        meta = {"depth_scale": 0.001, "intrinsics": K, "extrinsics": T}
+        b = http.post("/grasp", **kit.multipart(kit.png16(depth), kit.png8(rgb), meta))
+        assert a.status_code == b.status_code == 200
+        assert a.headers["x-request-id"] == "live-1"
+        assert a.json()["grasps"] == b.json()["grasps"]
+        assert "grasp_http_request_duration_seconds" in http.get("/metrics").text
+
+
+def test_live_server_refuses_big_body_quickly_and_stays_up(live_server):
+    url, _ = live_server
+    t0 = time.perf_counter()
+    r = httpx.post(url + "/grasp", content=b"{" + b" " * (60 * 1024 * 1024) + b"}",
+                   headers={"content-type": "application/json"}, timeout=30)
+    assert r.status_code == 413
+    assert time.perf_counter() - t0 < 10
+    assert httpx.get(url + "/healthz", timeout=5).status_code == 200
+
+
+def test_live_server_logs_json_and_stops_cleanly_on_sigterm(live_server):
+    url, proc = live_server
+    httpx.get(url + "/healthz", headers={"x-request-id": "bye"}, timeout=5)
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode in (0, -signal.SIGTERM), out  # uvicorn re-raises the signal after a clean shutdown
+    assert "Application shutdown complete." in out
+    access = [json.loads(line) for line in out.splitlines() if line.startswith("{") and '"access"' in line]
+    assert any(a["request_id"] == "bye" and a["route"] == "/healthz" and a["status"] == 200 for a in access)
