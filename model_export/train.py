@@ -30,7 +30,7 @@ from model_export.evaluate import score_maps
 from model_export.example import make_example, target_maps
 from model_export.network import build_network, count_parameters
 from model_export.plots import plot_curves
-from service.manifest import MODES, OUTPUT_NAMES
+from service.manifest import CHANNELS, MODES, OUTPUT_NAMES
 from service.postprocess import PostprocessConfig
 from service.preprocess import PreprocessConfig
 
@@ -57,6 +57,8 @@ class TrainConfig:
     augment: bool = True
     input_size: int = 304
     crop_fraction: float = 1.0
+    bf16: bool = False
+    init_from: str | None = None
 
 
 def map_losses(outputs: tuple[torch.Tensor, ...], targets: torch.Tensor) -> torch.Tensor:
@@ -106,6 +108,26 @@ def _is_flat(value: Any) -> bool:
     return isinstance(value, scalar) or (isinstance(value, list) and all(isinstance(v, scalar) for v in value))
 
 
+def transfer_weights(model: torch.nn.Module, source: dict[str, torch.Tensor], source_mode: str, mode: str) -> None:
+    """Start from a network trained on another mode: same weights, first convolution mapped channel by channel.
+
+    A grey channel is R, G and B at once, so its weights are the sum of the colour weights; depth keeps its own.
+    Fine-tuning from the RGB-D network reaches a given accuracy in a fraction of the steps of a cold start.
+    """
+    src_channels, dst_channels = CHANNELS[source_mode], CHANNELS[mode]
+    target = model.state_dict()
+    for key, weight in source.items():
+        if key in target and weight.shape != target[key].shape:
+            if weight.dim() != 4 or weight.shape[1] != len(src_channels):
+                raise ValueError(f"cannot map {key} {tuple(weight.shape)} onto {tuple(target[key].shape)}")
+            columns = []
+            for name in dst_channels:
+                picks = ["r", "g", "b"] if name == "grey" and "grey" not in src_channels else [name]
+                columns.append(sum(weight[:, src_channels.index(c)] for c in picks))
+            source = {**source, key: torch.stack(columns, dim=1)}
+    model.load_state_dict(source)
+
+
 def is_better(record: dict[str, Any], best: dict[str, Any] | None) -> bool:
     if best is None:
         return True
@@ -146,12 +168,18 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         model.load_state_dict(state["model"])
         optimiser.load_state_dict(state["optimiser"])
         progress, history, best = state["progress"], state["history"], state["best"]
+    elif cfg.init_from:
+        source = load_checkpoint(cfg.init_from)
+        if source["arch"] != cfg.arch:
+            raise ValueError(f"{cfg.init_from} is a {source['arch']} network, not {cfg.arch}")
+        transfer_weights(model, source["model"], source["mode"], cfg.mode)
 
     training_info = {
         "data": str(cfg.data), "dataset": dataset_info(Path(cfg.data)), "images": len(samples),
         "split": {**split.summary(), "file": str(out / "split.json")},
         "augment": AugmentConfig().to_dict() if cfg.augment else None,
         "loss": "sum of per-map MSE, lambda = 1", "optimiser": f"Adam lr={cfg.lr}", "batch_size": cfg.batch_size,
+        "precision": "bf16 autocast" if cfg.bf16 else "fp32", "init_from": cfg.init_from,
     }
 
     def checkpoint(path: Path) -> None:
@@ -199,7 +227,9 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         bar = tqdm(loader, total=len(batches), initial=progress["step_in_epoch"],
                    desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch")
         for x, y in bar:
-            losses = map_losses(model(x), y)
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+                outputs = model(x)
+            losses = map_losses(tuple(o.float() for o in outputs), y)
             optimiser.zero_grad(set_to_none=True)
             losses.sum().backward()
             optimiser.step()

@@ -70,6 +70,17 @@ def smooth_maps(
     return q_s, angle.astype(np.float32), width_px
 
 
+def _smoothed_at(image: np.ndarray, r: int, c: int, sigma: float) -> float:
+    """Gaussian-smoothed value of one pixel: what the blurred map holds there, without blurring the whole map."""
+    if sigma <= 0:
+        return float(image[r, c])
+    k = int(round(4 * sigma))  # the radius OpenCV uses for float images
+    r0, r1, c0, c1 = max(0, r - k), min(image.shape[0], r + k + 1), max(0, c - k), min(image.shape[1], c + k + 1)
+    yy, xx = np.mgrid[r0:r1, c0:c1]
+    weights = np.exp(-((yy - r) ** 2 + (xx - c) ** 2) / (2 * sigma**2))
+    return float((image[r0:r1, c0:c1] * weights).sum() / weights.sum())
+
+
 def find_peaks(q: np.ndarray, top_k: int, min_quality: float, nms_radius_px: int) -> list[tuple[int, int]]:
     """(row, col) of up to top_k local maxima of q, best first, no two closer than nms_radius_px."""
     if top_k == 1:
@@ -100,16 +111,17 @@ def decode_grasps(
     top_k: int = 1,
     min_quality: float = 0.0,
 ) -> list[PixelGrasp]:
-    """Best grasps first. Quality is the smoothed Q at the peak, clipped to [0, 1]."""
-    q_s, angle, width_px = smooth_maps(q, cos2, sin2, width, cfg)
-    peaks = find_peaks(q_s, top_k, min_quality, cfg.nms_radius_px)
-    return [
-        PixelGrasp(
-            u=float(c),
-            v=float(r),
-            angle=float(angle[r, c]),
-            width_px=float(max(width_px[r, c], 0.0)),
-            quality=float(np.clip(q_s[r, c], 0.0, 1.0)),
-        )
-        for r, c in peaks
-    ]
+    """Best grasps first. Quality is the smoothed Q at the peak, clipped to [0, 1].
+
+    Only Q is smoothed as a whole map (peaks need it); angle and width are smoothed at the peaks alone, which
+    gives the values `smooth_maps` would hold there at a fraction of the cost.
+    """
+    q_s = _blur(np.asarray(q, dtype=np.float32), cfg.q_sigma)
+    grasps = []
+    for r, c in find_peaks(q_s, top_k, min_quality, cfg.nms_radius_px):
+        angle = wrap_angle(0.5 * math.atan2(_smoothed_at(sin2, r, c, cfg.angle_sigma),
+                                            _smoothed_at(cos2, r, c, cfg.angle_sigma)))
+        width_px = _smoothed_at(width, r, c, cfg.width_sigma) * cfg.width_scale_px
+        grasps.append(PixelGrasp(u=float(c), v=float(r), angle=float(angle), width_px=float(max(width_px, 0.0)),
+                                 quality=float(np.clip(q_s[r, c], 0.0, 1.0))))
+    return grasps

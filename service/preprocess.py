@@ -27,8 +27,9 @@ class PreprocessConfig:
 
     input_size: int = 304
     crop_fraction: float = 1.0  # side of the centred square crop as a fraction of min(H, W)
-    depth_low_percentile: float = 1.0  # robust min-max: percentiles instead of raw min/max (noise spikes)
-    depth_high_percentile: float = 99.0
+    depth_low_percentile: float = 0.5  # robust min-max: percentiles instead of raw min/max (noise spikes)
+    depth_high_percentile: float = 99.5
+    depth_min_span_m: float = 0.01  # a flat table is not stretched into full-range noise
     inpaint_radius_px: int = 3
     rgb_scale: float = 255.0
 
@@ -136,7 +137,7 @@ def normalise_depth(depth_m: np.ndarray, cfg: PreprocessConfig) -> np.ndarray:
     k_lo, k_hi = int(n * cfg.depth_low_percentile / 100), int(n * cfg.depth_high_percentile / 100)
     part = np.partition(sample, (k_lo, k_hi))
     lo, hi = part[k_lo], part[k_hi]
-    span = max(float(hi - lo), 1e-6)
+    span = max(float(hi - lo), cfg.depth_min_span_m, 1e-6)
     return np.clip((depth_m - lo) / span, 0.0, 1.0).astype(np.float32)
 
 

@@ -40,9 +40,21 @@ class Part:
     mesh_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
     position: tuple[float, float, float] = (0.0, 0.0, 0.0)
     orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
+    vertices: tuple[tuple[float, float, float], ...] = ()  # "mesh" collision given as a convex hull's points
 
 
 _SHAPE_TYPES = {"box": p.GEOM_BOX, "cylinder": p.GEOM_CYLINDER, "mesh": p.GEOM_MESH}
+
+
+def _shape_arrays(parts: Sequence[Part]) -> dict:
+    return {
+        "shapeTypes": [_SHAPE_TYPES[q.shape] for q in parts],
+        "halfExtents": [q.half_extents for q in parts],
+        "radii": [q.radius for q in parts],
+        "lengths": [q.length for q in parts],
+        "fileNames": [q.mesh_path for q in parts],
+        "meshScales": [q.mesh_scale for q in parts],
+    }
 
 
 @dataclass(frozen=True)
@@ -121,23 +133,26 @@ class Physics:
                           globalScaling=scale, physicsClientId=self.client)
 
     def create_body(self, parts: Sequence[Part], mass_kg: float, pose: Pose,
-                    rgba: Sequence[float] = (0.7, 0.7, 0.7, 1.0)) -> int:
-        """One rigid body (a single link) whose compound shape is the union of `parts`."""
+                    rgba: Sequence[float] = (0.7, 0.7, 0.7, 1.0), visual_parts: Sequence[Part] | None = None) -> int:
+        """One rigid body (a single link) whose compound shape is the union of `parts`.
+
+        `visual_parts` (default: `parts`) lets a detailed mesh be drawn over a simplified collision hull.
+        """
         c = self.client
-        shape = {
-            "shapeTypes": [_SHAPE_TYPES[q.shape] for q in parts],
-            "halfExtents": [q.half_extents for q in parts],
-            "radii": [q.radius for q in parts],
-            "lengths": [q.length for q in parts],
-            "fileNames": [q.mesh_path for q in parts],
-            "meshScales": [q.mesh_scale for q in parts],
-        }
-        col = p.createCollisionShapeArray(collisionFramePositions=[q.position for q in parts],
-                                          collisionFrameOrientations=[q.orientation for q in parts],
-                                          physicsClientId=c, **shape)
-        vis = p.createVisualShapeArray(visualFramePositions=[q.position for q in parts],
-                                       visualFrameOrientations=[q.orientation for q in parts],
-                                       rgbaColors=[list(rgba)] * len(parts), physicsClientId=c, **shape)
+        visual_parts = parts if visual_parts is None else visual_parts
+        if len(parts) == 1 and parts[0].vertices:
+            q = parts[0]
+            col = p.createCollisionShape(p.GEOM_MESH, vertices=[list(x) for x in q.vertices],
+                                         collisionFramePosition=q.position, collisionFrameOrientation=q.orientation,
+                                         physicsClientId=c)
+        else:
+            col = p.createCollisionShapeArray(collisionFramePositions=[q.position for q in parts],
+                                              collisionFrameOrientations=[q.orientation for q in parts],
+                                              physicsClientId=c, **_shape_arrays(parts))
+        vis = p.createVisualShapeArray(visualFramePositions=[q.position for q in visual_parts],
+                                       visualFrameOrientations=[q.orientation for q in visual_parts],
+                                       rgbaColors=[list(rgba)] * len(visual_parts), physicsClientId=c,
+                                       **_shape_arrays(visual_parts))
         return p.createMultiBody(mass_kg, col, vis, pose.position, pose.orientation, physicsClientId=c)
 
     def remove_body(self, body: int) -> None:

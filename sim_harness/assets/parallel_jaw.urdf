@@ -5,7 +5,8 @@
 <robot name="parallel_jaw">
   <link name="palm">
     <inertial>
-      <origin xyz="0 0 -0.01"/>
+      <!-- at the link origin: PyBullet reports and constrains a base by its inertial frame -->
+      <origin xyz="0 0 0"/>
       <mass value="0.3"/>
       <inertia ixx="0.0003" ixy="0" ixz="0" iyy="0.0003" iyz="0" izz="0.0003"/>
     </inertial>

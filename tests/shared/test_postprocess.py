@@ -61,3 +61,16 @@ def test_wrap_angle_is_half_open_interval():
     assert wrap_angle(math.pi + 0.1) == pytest.approx(0.1)
     arr = wrap_angle(np.array([math.pi / 2, 3.0, -3.0]))
     assert (arr >= -math.pi / 2).all() and (arr < math.pi / 2).all()
+
+
+def test_values_at_peaks_equal_the_smoothed_maps():
+    rng = np.random.default_rng(1)
+    q, cos2, sin2, width = (rng.random((64, 64)).astype(np.float32) for _ in range(4))
+    from service.postprocess import smooth_maps
+
+    q_s, angle, width_px = smooth_maps(q, cos2, sin2, width, CFG)
+    for g in decode_grasps(q, cos2, sin2, width, CFG, top_k=5):
+        r, c = int(g.v), int(g.u)
+        if 6 <= r < 58 and 6 <= c < 58:  # away from the border, where blurs pad differently
+            assert g.angle == pytest.approx(float(angle[r, c]), abs=1e-4)
+            assert g.width_px == pytest.approx(float(width_px[r, c]), rel=1e-4)

@@ -105,3 +105,10 @@ def test_missing_rgb_for_colour_mode_is_an_error():
     depth, _ = frame()
     with pytest.raises(ValueError, match="rgb"):
         preprocess(depth, None, "rgbd", CFG, choose_crop(480, 640, CFG))
+
+
+def test_flat_table_noise_is_not_stretched_to_full_range():
+    rng = np.random.default_rng(0)
+    flat = (0.5 + rng.normal(0, 0.001, (304, 304))).astype(np.float32)
+    out = normalise_depth(flat, CFG)
+    assert out.std() < 0.15

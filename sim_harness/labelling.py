@@ -1,0 +1,122 @@
+"""Labels grasp candidates by executing them with the floating gripper in the settled scene.
+
+Each trial restores the saved state of the scene, so trials are independent and the scene the camera
+saw is the scene every candidate meets. A trial approaches along the camera's optical axis, closes
+with force control, lifts 10 cm, shakes for 0.5 s and succeeds when an object is still lifted and
+touching a pad. The perturbation re-test (+-2 mm, +-5 deg) measures how trustworthy the labels are:
+a label that flips under a tremor the robot itself has would mislead training.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from sim_harness.camera import Intrinsics, deproject
+from sim_harness.grasp_sampling import ImageGrasp
+from sim_harness.gripper import Gripper, tcp_pose
+from sim_harness.physics import Physics, Pose
+
+
+@dataclass(frozen=True)
+class TrialConfig:
+    pregrasp_m: float = 0.05  # start this far back along the approach
+    grasp_depth_m: float = 0.025  # fingertips this far beyond the surface at the centre ...
+    table_clearance_m: float = 0.004  # ... but no closer to the table than this
+    descend_s: float = 0.2
+    close_s: float = 0.2
+    lift_m: float = 0.10
+    lift_s: float = 0.3
+    shake_m: float = 0.01
+    hold_s: float = 0.5
+    min_lift_m: float = 0.06  # an object raised this much with the gripper counts as held
+    empty_opening_m: float = 0.002  # pads closer than this after closing: nothing between them
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    success: bool
+    held_body: int  # -1 when nothing was held
+    opening_m: float
+
+
+def table_depth(u: float, v: float, intr: Intrinsics, T_base_camera: np.ndarray) -> float:
+    """Depth along the optical axis at which pixel (u, v)'s ray meets the table plane z = 0."""
+    ray = np.array([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, 1.0])
+    return float(-T_base_camera[2, 3] / (T_base_camera[2, :3] @ ray))
+
+
+def grasp_pose(grasp: ImageGrasp, intr: Intrinsics, T_base_camera: np.ndarray, cfg: TrialConfig) -> Pose:
+    """TCP pose in the base frame: fingertips `grasp_depth_m` beyond the surface, above the table."""
+    tip_depth = min(grasp.surface_depth_m + cfg.grasp_depth_m,
+                    table_depth(grasp.u, grasp.v, intr, T_base_camera) - cfg.table_clearance_m)
+    axis = grasp.axis()
+    ends = deproject([grasp.u - axis[0], grasp.u + axis[0]], [grasp.v - axis[1], grasp.v + axis[1]],
+                     [tip_depth, tip_depth], intr, T_base_camera)
+    centre = deproject(grasp.u, grasp.v, tip_depth, intr, T_base_camera)[0]
+    return tcp_pose(centre, T_base_camera[:3, 2], ends[1] - ends[0])
+
+
+def execute_grasp(physics: Physics, gripper: Gripper, tcp: Pose, opening_m: float, bodies: Sequence[int],
+                  cfg: TrialConfig = TrialConfig()) -> TrialResult:
+    """One top-down grasp from the current state (restore the scene first)."""
+    R = Rotation.from_quat(tcp.orientation).as_matrix()
+    target = np.asarray(tcp.position)
+    start_z = {b: physics.pose(b).position[2] for b in bodies}
+    gripper.reset(Pose(tuple(target - cfg.pregrasp_m * R[:, 2]), tcp.orientation), opening_m)
+    gripper.move_to(tcp, cfg.descend_s)
+    opening = gripper.close(cfg.close_s)
+    if opening < cfg.empty_opening_m or not any(any(gripper.touching(b)) for b in bodies):
+        return TrialResult(False, -1, opening)
+    lifted = target + np.array([0.0, 0.0, cfg.lift_m])
+    gripper.move_to(Pose(tuple(lifted), tcp.orientation), cfg.lift_s)
+    if not any(physics.pose(b).position[2] - start_z[b] > cfg.min_lift_m for b in bodies):
+        return TrialResult(False, -1, gripper.opening())  # dropped while lifting: no need to shake
+    for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, 0)):
+        offset = cfg.shake_m * (dx * R[:, 0] + dy * R[:, 1])
+        gripper.move_to(Pose(tuple(lifted + offset), tcp.orientation), cfg.hold_s / 4)
+    for b in bodies:
+        if physics.pose(b).position[2] - start_z[b] > cfg.min_lift_m and any(gripper.touching(b)):
+            return TrialResult(True, b, gripper.opening())
+    return TrialResult(False, -1, gripper.opening())
+
+
+def perturb(tcp: Pose, rng: np.random.Generator, shift_m: float = 0.002, turn_deg: float = 5.0) -> Pose:
+    """The same grasp shifted across the approach axis by up to `shift_m` and turned about it."""
+    R = Rotation.from_quat(tcp.orientation)
+    axes = R.as_matrix()
+    shift = rng.uniform(-shift_m, shift_m) * axes[:, 0] + rng.uniform(-shift_m, shift_m) * axes[:, 1]
+    turn = Rotation.from_rotvec(np.deg2rad(rng.uniform(-turn_deg, turn_deg)) * axes[:, 2])
+    return Pose(tuple(np.asarray(tcp.position) + shift), tuple((turn * R).as_quat()))
+
+
+@dataclass
+class Labels:
+    grasps: list[ImageGrasp]
+    success: list[bool]
+    retest_positive: list[bool]  # outcome of perturbed re-tests of a sample of positives
+    retest_negative: list[bool]
+
+
+def label_grasps(physics: Physics, gripper: Gripper, state: int, grasps: Sequence[ImageGrasp], intr: Intrinsics,
+                 T_base_camera: np.ndarray, bodies: Sequence[int], rng: np.random.Generator, retests: int = 3,
+                 cfg: TrialConfig = TrialConfig()) -> Labels:
+    """Executes every candidate, then re-tests up to `retests` positives and negatives under perturbation."""
+    poses = [grasp_pose(g, intr, T_base_camera, cfg) for g in grasps]
+    success = []
+    for grasp, pose in zip(grasps, poses, strict=True):
+        physics.restore_state(state)
+        success.append(execute_grasp(physics, gripper, pose, grasp.opening_m, bodies, cfg).success)
+    retest = {}
+    for outcome in (True, False):
+        chosen = [i for i, s in enumerate(success) if s == outcome]
+        picks = rng.permutation(chosen)[:retests]
+        held = []
+        for i in picks:
+            physics.restore_state(state)
+            held.append(execute_grasp(physics, gripper, perturb(poses[i], rng), grasps[i].opening_m, bodies,
+                                      cfg).success)
+        retest[outcome] = held
+    return Labels(list(grasps), success, retest[True], retest[False])

@@ -1,0 +1,271 @@
+"""Object sets for the generator and the closed-loop harness, and loading them with random appearance.
+
+A set is a list of `ObjectSpec`s with stable ids ("random_urdfs/023", "shapes/box_7", "toys/mug",
+"myfolder/cup"); the first id of an image names its main object for object-wise splits. The
+random_urdfs objects are split by id: ids ending in 0 are the held-out test objects, reserved for
+closed-loop testing, and never enter the "train" set. Meshes are scaled to a drawn size because at
+their native size (10 x 13 cm for random_urdfs) most do not fit an 8 cm gripper.
+"""
+from __future__ import annotations
+
+import colorsys
+import functools
+import tempfile
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pybullet_data
+from scipy.spatial import ConvexHull
+
+from sim_harness.physics import Part, Physics, Pose
+
+DATA = Path(pybullet_data.getDataPath())
+SHAPE_COUNTS = {"box": 40, "cylinder": 30, "lshape": 25, "tshape": 25, "ushape": 20, "plate": 20}
+TOY_URDFS = {"lego": "lego/lego.urdf", "jenga": "jenga/jenga.urdf", "mug": "objects/mug.urdf"}
+TOY_MESHES = {"cube": "toys/cube.obj", "cylinder": "toys/cylinder.obj", "prism": "toys/prism.obj"}
+GROUP_WEIGHTS = {"random_urdfs": 0.45, "shapes": 0.4, "toys": 0.15}  # others: 1
+SET_NAMES = ("train", "test", "random_urdfs_train", "random_urdfs_test", "shapes", "toys")
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """What to load: a URDF, a mesh file, or procedural parts (already at their final size)."""
+
+    object_id: str
+    urdf: str = ""
+    mesh: str = ""
+    parts: tuple[Part, ...] = ()
+    size_range_m: tuple[float, float] = (0.04, 0.10)  # largest horizontal extent after scaling (meshes)
+
+
+@dataclass(frozen=True)
+class Appearance:
+    scale: float
+    rgba: tuple[float, float, float, float]
+    texture: int  # index into the texture bank, -1 for plain colour
+    mass_kg: float
+    friction: float
+
+
+@dataclass
+class LoadedObject:
+    body: int
+    spec: ObjectSpec
+    appearance: Appearance
+
+
+def _shape_parts(kind: str, rng: np.random.Generator) -> tuple[Part, ...]:
+    """Procedural shapes spanning widths that fit the 8 cm gripper and some that do not."""
+    def box(sx: float, sy: float, sz: float, x: float = 0.0, y: float = 0.0) -> Part:
+        return Part("box", half_extents=(sx / 2, sy / 2, sz / 2), position=(x, y, 0.0))
+
+    if kind == "box":
+        return (box(rng.uniform(0.015, 0.11), rng.uniform(0.02, 0.12), rng.uniform(0.02, 0.08)),)
+    if kind == "cylinder":
+        return (Part("cylinder", radius=rng.uniform(0.01, 0.05), length=rng.uniform(0.03, 0.10)),)
+    if kind == "plate":
+        return (box(rng.uniform(0.03, 0.12), rng.uniform(0.03, 0.12), rng.uniform(0.008, 0.015)),)
+    t, length, h = rng.uniform(0.015, 0.03), rng.uniform(0.05, 0.12), rng.uniform(0.02, 0.05)
+    if kind == "lshape":
+        return box(length, t, h, 0.0, -length / 2 + t / 2), box(t, length, h, -length / 2 + t / 2, 0.0)
+    if kind == "tshape":
+        return box(length, t, h, 0.0, length / 2 - t / 2), box(t, length - t, h, 0.0, -t / 2)
+    if kind == "ushape":
+        return (box(length, t, h, 0.0, -length / 2 + t / 2), box(t, length, h, -length / 2 + t / 2, 0.0),
+                box(t, length, h, length / 2 - t / 2, 0.0))
+    raise ValueError(f"unknown shape kind {kind}")
+
+
+def procedural_shapes() -> list[ObjectSpec]:
+    """Shape geometry is drawn from a generator seeded by the id, so an id always means one shape."""
+    specs = []
+    for kind, count in SHAPE_COUNTS.items():
+        for i in range(count):
+            name = f"{kind}_{i}"
+            rng = np.random.default_rng(zlib.crc32(name.encode()))
+            specs.append(ObjectSpec(f"shapes/{name}", parts=_shape_parts(kind, rng)))
+    return specs
+
+
+def random_urdfs(test: bool) -> list[ObjectSpec]:
+    """pybullet_data's random_urdfs: ids ending in 0 are the test split.
+
+    Loaded from their meshes (their URDFs only add a scale, friction and mass, all redrawn here) so
+    that the collision shape can be a simplified hull.
+    """
+    ids = [p.name for p in sorted((DATA / "random_urdfs").iterdir()) if p.is_dir()]
+    return [ObjectSpec(f"random_urdfs/{i}", mesh=str(DATA / "random_urdfs" / i / f"{i}.obj"))
+            for i in ids if i.endswith("0") == test]
+
+
+@functools.lru_cache(maxsize=4096)
+def simplified_hull(mesh_path: str, max_points: int = 48) -> np.ndarray:
+    """At most `max_points` vertices of the mesh's convex hull, spread by farthest-point sampling.
+
+    PyBullet's contact cost grows with the hull's face count: a 700-vertex hull resting on the table
+    costs 1 ms per step, which would make labelling ten times slower than the gripper trials need.
+    """
+    with open(mesh_path) as f:
+        vertices = np.array([[float(x) for x in line.split()[1:4]] for line in f if line.startswith("v ")])
+    hull = vertices[ConvexHull(vertices).vertices]
+    if len(hull) <= max_points:
+        return hull
+    chosen = [int(np.argmax(np.linalg.norm(hull - hull.mean(0), axis=1)))]
+    distance = np.linalg.norm(hull - hull[chosen[0]], axis=1)
+    while len(chosen) < max_points:
+        chosen.append(int(np.argmax(distance)))
+        distance = np.minimum(distance, np.linalg.norm(hull - hull[chosen[-1]], axis=1))
+    return hull[chosen]
+
+
+def toys() -> list[ObjectSpec]:
+    specs = [ObjectSpec(f"toys/{k}", urdf=str(DATA / v)) for k, v in TOY_URDFS.items()]
+    return specs + [ObjectSpec(f"toys/{k}", mesh=str(DATA / v)) for k, v in TOY_MESHES.items()]
+
+
+def folder(path: str) -> list[ObjectSpec]:
+    """Every URDF under `path` (recursively); if it has none, every OBJ mesh."""
+    root = Path(path)
+    urdfs = sorted(root.rglob("*.urdf"))
+    if urdfs:
+        return [ObjectSpec(f"{root.name}/{u.stem}", urdf=str(u)) for u in urdfs]
+    meshes = sorted(root.rglob("*.obj"))
+    if not meshes:
+        raise FileNotFoundError(f"no .urdf or .obj files under {path}")
+    return [ObjectSpec(f"{root.name}/{m.stem}", mesh=str(m)) for m in meshes]
+
+
+def object_set(name: str) -> list[ObjectSpec]:
+    """A named set (see SET_NAMES) or a folder path. "train" never holds random_urdfs test ids."""
+    if name == "train":
+        return random_urdfs(test=False) + procedural_shapes() + toys()
+    if name in ("test", "random_urdfs_test"):
+        return random_urdfs(test=True)
+    if name == "random_urdfs_train":
+        return random_urdfs(test=False)
+    if name == "shapes":
+        return procedural_shapes()
+    if name == "toys":
+        return toys()
+    if Path(name).is_dir():
+        return folder(name)
+    raise ValueError(f"unknown object set {name!r}: use one of {SET_NAMES} or a folder of URDF/OBJ files")
+
+
+def draw_spec(pool: Sequence[ObjectSpec], rng: np.random.Generator) -> ObjectSpec:
+    """A group (the id's prefix) by `GROUP_WEIGHTS`, then an object of it uniformly.
+
+    Drawing per group keeps the 900 random_urdfs from crowding out the shapes and toys.
+    """
+    groups: dict[str, list[ObjectSpec]] = {}
+    for spec in pool:
+        groups.setdefault(spec.object_id.split("/")[0], []).append(spec)
+    names = sorted(groups)
+    weights = np.array([GROUP_WEIGHTS.get(n, 1.0) for n in names])
+    members = groups[names[int(rng.choice(len(names), p=weights / weights.sum()))]]
+    return members[int(rng.integers(len(members)))]
+
+
+def _texture_image(kind: int, rng: np.random.Generator) -> np.ndarray:
+    """Stripes, checkers, blotches or speckle in two random colours, 64 x 64 RGB."""
+    a, b = (np.array(colorsys.hsv_to_rgb(rng.random(), rng.uniform(0.3, 1), rng.uniform(0.3, 1))) * 255
+            for _ in range(2))
+    u, v = np.meshgrid(np.arange(64), np.arange(64))
+    period = rng.integers(4, 17)
+    if kind == 0:
+        sel = (u // period) % 2 == 0
+    elif kind == 1:
+        sel = ((u // period) + (v // period)) % 2 == 0
+    elif kind == 2:
+        sel = cv2.GaussianBlur(rng.random((64, 64)), (0, 0), 4) > 0.5
+    else:
+        sel = rng.random((64, 64)) > 0.5
+    return np.where(sel[..., None], a, b).astype(np.uint8)
+
+
+@dataclass
+class TextureBank:
+    """A fixed bank of procedural textures written once per process and loaded into each world."""
+
+    count: int = 16
+    seed: int = 0
+    _dir: tempfile.TemporaryDirectory = field(default_factory=tempfile.TemporaryDirectory, repr=False)
+
+    def __post_init__(self) -> None:
+        rng = np.random.default_rng(self.seed)
+        self.paths = []
+        for i in range(self.count):
+            path = str(Path(self._dir.name) / f"texture_{i}.png")
+            cv2.imwrite(path, cv2.cvtColor(_texture_image(i % 4, rng), cv2.COLOR_RGB2BGR))
+            self.paths.append(path)
+
+    def load(self, physics: Physics) -> list[int]:
+        """Texture ids for this world (call again after `Physics.reset`)."""
+        return [physics.load_texture(p) for p in self.paths]
+
+
+def random_appearance(spec: ObjectSpec, rng: np.random.Generator, texture_count: int,
+                      texture_probability: float = 0.3) -> Appearance:
+    h, s, v = rng.random(), rng.uniform(0.2, 1.0), rng.uniform(0.25, 1.0)
+    rgba = (*colorsys.hsv_to_rgb(h, s, v), 1.0)
+    textured = rng.random() < texture_probability and texture_count > 0
+    texture = int(rng.integers(texture_count)) if textured else -1
+    return Appearance(scale=float(rng.uniform(*spec.size_range_m)), rgba=rgba, texture=texture,
+                      mass_kg=float(rng.uniform(0.05, 0.3)), friction=float(rng.uniform(0.7, 1.0)))
+
+
+class ObjectLoader:
+    """Loads specs into a world, scaling meshes and URDFs to the drawn size.
+
+    Native sizes of URDFs are measured once in a private world, so loading never adds bodies to the
+    caller's world and a scene depends only on its random draws, not on what was loaded before.
+    """
+
+    def __init__(self) -> None:
+        self._native_extent: dict[str, float] = {}
+        self._probe: Physics | None = None
+
+    def close(self) -> None:
+        if self._probe is not None:
+            self._probe.close()
+            self._probe = None
+
+    def _native(self, spec: ObjectSpec) -> float:
+        if spec.object_id not in self._native_extent:
+            if spec.mesh:
+                hull = simplified_hull(spec.mesh)
+                extent = float(max(hull[:, :2].max(0) - hull[:, :2].min(0)))
+            else:
+                self._probe = self._probe or Physics()
+                body = self._probe.load_urdf(spec.urdf, Pose((0.0, 0.0, 0.0)))
+                lo, hi = self._probe.aabb(body)
+                self._probe.remove_body(body)
+                extent = float(max(hi[:2] - lo[:2]))
+            self._native_extent[spec.object_id] = extent
+        return self._native_extent[spec.object_id]
+
+    def load(self, physics: Physics, spec: ObjectSpec, pose: Pose, appearance: Appearance,
+             textures: list[int]) -> LoadedObject:
+        """Procedural parts keep their size; meshes get `appearance.scale` as largest horizontal extent."""
+        if spec.urdf:
+            body = physics.load_urdf(spec.urdf, pose, scale=appearance.scale / self._native(spec))
+        elif spec.mesh:
+            scale = appearance.scale / self._native(spec)
+            hull = simplified_hull(spec.mesh) * scale
+            centre = tuple(-hull.mean(0))  # body frame at the hull's centre, near the centre of mass
+            collision = Part("mesh", vertices=tuple(map(tuple, hull)), position=centre)
+            visual = Part("mesh", mesh_path=spec.mesh, mesh_scale=(scale,) * 3, position=centre)
+            body = physics.create_body([collision], 0.1, pose, appearance.rgba, visual_parts=[visual])
+        else:
+            body = physics.create_body(list(spec.parts), 0.1, pose, appearance.rgba)
+        if appearance.texture >= 0 and textures:  # the colour would tint the texture: keep it white
+            physics.set_colour(body, (1.0, 1.0, 1.0, 1.0), texture=textures[appearance.texture % len(textures)])
+        else:
+            physics.set_colour(body, appearance.rgba)
+        physics.set_dynamics(body, mass=appearance.mass_kg, lateralFriction=appearance.friction,
+                             spinningFriction=0.002, rollingFriction=0.0001)
+        return LoadedObject(body, spec, appearance)

@@ -1,0 +1,107 @@
+"""The `dataset` command writes loadable Cornell-layout images whose labels agree with the geometry."""
+import argparse
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from sim_harness import dataset
+from sim_harness.__main__ import main
+
+SMALL = ["--images", "2", "--seed", "7", "--antipodal", "10", "--random", "3", "--retests", "1", "--samples", "1"]
+
+
+def _read_rectangles(path: Path) -> np.ndarray:
+    values = [float(x) for x in path.read_text().split()]
+    return np.array(values).reshape(-1, 4, 2)
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    out = tmp_path_factory.mktemp("synthetic")
+    assert main(["dataset", "--out", str(out), "--workers", "2", *SMALL]) == 0
+    return out
+
+
+def test_every_image_has_all_cornell_files_and_metadata(generated):
+    summary = json.loads((generated / "dataset.json").read_text())
+    assert summary["images"] == 2 and summary["run"]["images_generated"] == 2
+    assert (generated / "noise_vs_height.png").exists() and (generated / summary["samples"][0]).exists()
+    for i in range(2):
+        stem = dataset.image_stem(generated, i)
+        assert stem.parent.name == "01" and stem.name == f"pcd{100 + i:04d}"
+        meta = json.loads(Path(f"{stem}meta.json").read_text())
+        assert {"intrinsics", "T_base_camera", "height_m", "object_ids", "object_set", "noise", "clean_depth",
+                "seed", "n_pos", "n_neg"} <= set(meta)
+        assert 0.30 <= meta["height_m"] <= 0.60 and meta["object_ids"]
+        rgb = cv2.imread(f"{stem}r.png")
+        depth = cv2.imread(f"{stem}d.tiff", cv2.IMREAD_UNCHANGED)
+        clean = cv2.imread(str(stem.parent / meta["clean_depth"]), cv2.IMREAD_UNCHANGED)
+        assert rgb.shape == (480, 640, 3) and depth.dtype == np.float32 and clean.dtype == np.float32
+        assert (depth == 0).any() and not (clean == 0).any()  # noisy depth has holes, clean has none
+        valid = depth > 0
+        assert np.median(np.abs(depth[valid] - clean[valid])) < 0.005
+        assert len(_read_rectangles(Path(f"{stem}cpos.txt"))) == meta["n_pos"] >= 3
+
+
+def test_positive_centres_lie_on_an_object_and_openings_exceed_its_width(generated):
+    for i in range(2):
+        stem = dataset.image_stem(generated, i)
+        mask = cv2.imread(f"{stem}mask.png", cv2.IMREAD_UNCHANGED)
+        for rect in _read_rectangles(Path(f"{stem}cpos.txt")):
+            centre = rect.mean(0)
+            label = mask[int(round(centre[1])), int(round(centre[0]))]
+            assert label > 0, "a positive's centre is on an object"
+            axis = rect[1] - rect[0]
+            opening_px = np.linalg.norm(axis)
+            axis /= opening_px
+            # Walk along the closing axis from the centre until leaving the object: that chord must fit.
+            chord = 0
+            for sign in (1, -1):
+                t = 0.0
+                while True:
+                    x, y = np.round(centre + sign * (t + 0.5) * axis).astype(int)
+                    if not (0 <= x < mask.shape[1] and 0 <= y < mask.shape[0]) or mask[y, x] != label:
+                        break
+                    t += 0.5
+                chord += t
+            assert chord < opening_px
+
+
+def test_the_cornell_loader_reads_the_output(generated):
+    from model_export.datasets.cornell import load_cornell
+
+    samples = load_cornell(generated)
+    assert len(samples) == 2
+    for sample in samples:
+        assert sample.object_id and sample.object_id == sample.meta["object_ids"][0]
+        assert len(sample.positives) == sample.meta["n_pos"]
+        assert len(sample.negatives) == sample.meta["n_neg"]
+
+
+def test_same_seed_gives_the_same_image_whatever_the_worker(generated, tmp_path):
+    parser = argparse.ArgumentParser()
+    dataset.add_arguments(parser)
+    args = parser.parse_args(["--out", str(tmp_path), *SMALL])
+    generator = dataset.ImageGenerator(dataset.config_from_args(args))
+    try:
+        generator.generate(7, 1, tmp_path)
+    finally:
+        generator.close()
+    for suffix in ("cpos.txt", "cneg.txt", "r.png", "d.tiff", "mask.png"):
+        a = Path(f"{dataset.image_stem(generated, 1)}{suffix}").read_bytes()
+        b = Path(f"{dataset.image_stem(tmp_path, 1)}{suffix}").read_bytes()
+        assert a == b, suffix
+
+
+def test_rerun_skips_finished_images_and_redoes_incomplete_ones(generated):
+    first = Path(f"{dataset.image_stem(generated, 0)}cpos.txt")
+    before = first.stat().st_mtime_ns
+    Path(f"{dataset.image_stem(generated, 1)}d.tiff").unlink()
+    assert main(["dataset", "--out", str(generated), "--workers", "1", *SMALL]) == 0
+    summary = json.loads((generated / "dataset.json").read_text())
+    assert summary["run"]["images_generated"] == 1
+    assert first.stat().st_mtime_ns == before
+    assert Path(f"{dataset.image_stem(generated, 1)}d.tiff").exists()

@@ -1,0 +1,43 @@
+"""The floating gripper holds what fits its 8 cm opening and not what does not."""
+import numpy as np
+import pytest
+
+from sim_harness.gripper import Gripper, tcp_pose
+from sim_harness.labelling import execute_grasp
+from sim_harness.physics import Part, Physics, Pose
+
+
+def _box_world(physics, width_m):
+    physics.reset()
+    physics.create_body([Part("box", half_extents=(0.5, 0.5, 0.02))], 0.0, Pose((0.0, 0.0, -0.02)))
+    box = physics.create_body([Part("box", half_extents=(width_m / 2, 0.02, 0.03))], 0.1, Pose((0.0, 0.0, 0.03)))
+    physics.set_dynamics(box, lateralFriction=1.0)
+    physics.step(50)
+    gripper = Gripper(physics)
+    return box, gripper, physics.save_state()
+
+
+@pytest.mark.parametrize("width_m, holds", [(0.04, True), (0.095, False)])
+def test_top_down_grasp_lifts_a_box_only_if_it_fits(width_m, holds):
+    with Physics() as physics:
+        box, gripper, state = _box_world(physics, width_m)
+        physics.restore_state(state)
+        pose = tcp_pose(np.array([0.0, 0.0, 0.035]), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]))
+        result = execute_grasp(physics, gripper, pose, 0.08, [box])
+        assert result.success is holds
+        if holds:
+            left, right = (physics.joint_position(gripper.body, j) for j in (0, 1))
+            assert abs(left - right) < 0.002  # the gear keeps the fingers mirrored
+            assert abs(result.opening_m - width_m) < 0.005
+
+
+def test_restoring_the_state_replays_a_trial_identically():
+    with Physics() as physics:
+        box, gripper, state = _box_world(physics, 0.05)
+        pose = tcp_pose(np.array([0.005, 0.0, 0.035]), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.2, 0.0]))
+        outcomes = []
+        for _ in range(2):
+            physics.restore_state(state)
+            execute_grasp(physics, gripper, pose, 0.07, [box])
+            outcomes.append(physics.pose(box))
+        assert outcomes[0] == outcomes[1]
