@@ -87,7 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("params", help="print parameters and multiply-accumulates per frame",
                        description="Print the parameter count and multiply-accumulates per frame of a network.")
     p.add_argument("--mode", choices=modes, default="rgbd", help="input channels: depth 1, grey_depth 2, rgbd 4")
-    p.add_argument("--arch", choices=archs, default="ugnet_v2")
+    p.add_argument("--arch", choices=archs, default="ugnet_v2",
+                   help="ugnet_v2 (the paper's network, default); ggcnn2 and grconvnet are the baselines")
     p.add_argument("--input-size", type=int, default=304, help="input side in pixels (default 304)")
     p.set_defaults(func=cmd_params)
 
@@ -100,7 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, default=10, help="total epochs (paper: 10)")
     p.add_argument("--batch-size", type=int, default=4, help="paper: 4")
     p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
-    p.add_argument("--arch", choices=archs, default="ugnet_v2")
+    p.add_argument("--arch", choices=archs, default="ugnet_v2",
+                   help="ugnet_v2 (the paper's network, default); ggcnn2 and grconvnet are the baselines")
     p.add_argument("--seed", type=int, default=0,
                    help="seeds the split, the initial weights, the batch order and the augmentation")
     split = p.add_mutually_exclusive_group()
@@ -144,8 +146,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "and NAME.json beside it, after checking onnxruntime matches torch.")
     p.add_argument("--checkpoint", required=True, help="a .pt file written by train, usually runs/NAME/best.pt")
     p.add_argument("--out", required=True, help="e.g. service/models/ugnet_rgbd.onnx")
-    p.add_argument("--evaluation", help="an evaluate report to record in the manifest "
-                                        "(default: the checkpoint's validation figures)")
+    p.add_argument("--evaluation", nargs="+", help="evaluate reports to record in the manifest, keyed by file "
+                                                   "stem when several (default: the checkpoint's validation figures)")
     p.add_argument("--name", help="model name in the manifest (default: the file name)")
     p.add_argument("--version", help="model version (default: package version + sha256 prefix)")
     p.set_defaults(func=cmd_export)

@@ -50,11 +50,13 @@ def parity(model: torch.nn.Module, onnx_path: str | Path, x: np.ndarray) -> floa
     return max(float(np.max(np.abs(a - e))) for a, e in zip(actual, expected, strict=True))
 
 
-def evaluation_summary(state: dict[str, Any], report_path: str | Path | None) -> dict[str, Any]:
-    """Figures for the manifest: an `evaluate` report when given, else the checkpoint's validation figures."""
-    if report_path is not None:
-        report = json.loads(Path(report_path).read_text())
-        return {k: v for k, v in report.items() if k != "per_image"}
+def evaluation_summary(state: dict[str, Any], report_paths: list[str | Path] | None) -> dict[str, Any]:
+    """Figures for the manifest: `evaluate` reports when given (keyed by file stem when several), else the
+    checkpoint's validation figures."""
+    if report_paths:
+        reports = {Path(p).stem: json.loads(Path(p).read_text()) for p in report_paths}
+        trimmed = {stem: {k: v for k, v in r.items() if k != "per_image"} for stem, r in reports.items()}
+        return next(iter(trimmed.values())) if len(trimmed) == 1 else trimmed
     best = state.get("best") or {}
     return {"subset": "val", "images": len(state["split"]["val"]), "top1_accuracy": best.get("val_top1"),
             "top5_accuracy": best.get("val_top5"), "val_loss": best.get("val_loss"), "epoch": best.get("epoch")}
@@ -67,7 +69,7 @@ def package_version() -> str:
         return "0"
 
 
-def export(checkpoint: str | Path, out: str | Path, evaluation: str | Path | None = None,
+def export(checkpoint: str | Path, out: str | Path, evaluation: list[str | Path] | None = None,
            name: str | None = None, version: str | None = None, seed: int = 0) -> Manifest:
     """Export, verify parity, and write the manifest beside the ONNX file."""
     out = Path(out)

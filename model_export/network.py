@@ -26,6 +26,9 @@ from collections.abc import Callable
 import torch
 from torch import nn
 
+from model_export.ggcnn import GGCNN2
+from model_export.grconvnet import GRConvNet
+
 OUTPUT_NAMES = ("q", "cos2", "sin2", "width")
 UGNET_ENCODER_WIDTHS = (16, 32, 64, 128, 312)
 
@@ -80,6 +83,8 @@ class UGNetV2(nn.Module):
 
 ARCHITECTURES: dict[str, Callable[[int], nn.Module]] = {
     "ugnet_v2": UGNetV2,
+    "ggcnn2": GGCNN2,
+    "grconvnet": GRConvNet,
 }
 
 
