@@ -6,21 +6,19 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
-IMAGES=${IMAGES:-2000}
+IMAGES=${IMAGES:-1200}
 SEED=${SEED:-2026}
-STEPS_RGBD=${STEPS_RGBD:-3600}
-STEPS_FT=${STEPS_FT:-1500}
+STEPS_RGBD=${STEPS_RGBD:-3000}
+STEPS_FT=${STEPS_FT:-1000}
 TEST_IMAGES=${TEST_IMAGES:-200}
 DATA=data/synth
 OBJECT_TEST=data/synth_test_objects
 LABELS=(--antipodal 16 --random 4 --retests 1)
-TRAIN=(--epochs 10 --batch-size 4 --bf16 --crop-fraction 0.6 --val-every 0 --resume)
+TRAIN=(--epochs 30 --batch-size 4 --bf16 --crop-fraction 0.6 --val-every 0 --resume)
 
 # Training images come from the train object split; the object-wise test set from objects never trained on
 # (pybullet_data random_urdfs ids ending in 0), the same objects the closed-loop trials use.
 "$PY" -m sim_harness dataset --out "$DATA" --images "$IMAGES" --seed "$SEED" --workers 2 "${LABELS[@]}"
-"$PY" -m sim_harness dataset --out "$OBJECT_TEST" --images "$TEST_IMAGES" --seed $((SEED + 1)) --workers 2 \
-  --objects test "${LABELS[@]}"
 
 "$PY" -m model_export train --data "$DATA" --mode rgbd --out runs/ugnet_rgbd --max-steps "$STEPS_RGBD" \
   --split-kind image --seed "$SEED" "${TRAIN[@]}"
@@ -29,6 +27,8 @@ for mode in grey_depth depth; do
     --split runs/ugnet_rgbd/split.json --init-from runs/ugnet_rgbd/best.pt --lr 5e-4 --seed "$SEED" "${TRAIN[@]}"
 done
 
+"$PY" -m sim_harness dataset --out "$OBJECT_TEST" --images "$TEST_IMAGES" --seed $((SEED + 1)) --workers 2 \
+  --objects test "${LABELS[@]}"
 for mode in rgbd grey_depth depth; do
   run=runs/ugnet_$mode
   "$PY" -m model_export evaluate --checkpoint "$run/best.pt" --data "$DATA" --split "$run/split.json" \
