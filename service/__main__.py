@@ -7,6 +7,7 @@ one types at a shell. With no usable model the server still starts, logs why, an
 from __future__ import annotations
 
 import argparse
+import signal
 from pathlib import Path
 
 import uvicorn
@@ -36,6 +37,9 @@ def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     settings = Settings() if args.models is None else Settings(model_dir=args.models)
     configure_logging(settings.log_level)
+    # uvicorn drains in-flight requests on SIGTERM, then re-raises the signal to the previous handler; a no-op
+    # handler turns that into a clean exit 0 for orchestrators instead of death by signal.
+    signal.signal(signal.SIGTERM, lambda *_: None)
     uvicorn.run(
         create_app(settings), host=args.host, port=args.port, log_config=None, access_log=False,
         log_level=settings.log_level.lower(), timeout_graceful_shutdown=20,

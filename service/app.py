@@ -42,7 +42,7 @@ from service.schemas import (
 from service.settings import Settings
 
 VERSION = "1.0.0"
-ERROR_STATUSES = (400, 401, 413, 415, 422, 503)
+ERROR_STATUSES = (400, 401, 408, 413, 415, 422, 503)
 GRASP_BODY = {
     "required": True,
     "content": {
@@ -97,9 +97,10 @@ def route_label(app: FastAPI) -> Callable[[dict], str]:
         route = scope.get("route")
         if route is not None:
             return route.path
-        for candidate in app.router.routes:
-            if candidate.matches(scope)[0] is Match.FULL:
-                return candidate.path  # type: ignore[attr-defined]
+        for candidate in (*app.router.routes, *kserve.router.routes):
+            path = getattr(candidate, "path", None)  # included routers have none; their routes are listed
+            if path is not None and candidate.matches(scope)[0] is Match.FULL:
+                return path
         return "unmatched"
 
     return label
@@ -146,7 +147,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(kserve.router)
     add_openapi(app)
     reject = metrics.rejections.labels
-    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes, on_reject=lambda r: reject(r).inc())
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes, on_reject=lambda r: reject(r).inc(),
+                       timeout_s=settings.body_timeout_s)
     app.add_middleware(
         ConcurrencyLimit, max_in_flight=settings.max_in_flight, retry_after_s=settings.retry_after_s,
         on_reject=lambda r: reject(r).inc(),

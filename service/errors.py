@@ -47,6 +47,10 @@ def too_large(message: str, field: str | None = None) -> ApiError:
     return ApiError(413, "too_large", message, field)
 
 
+def body_timeout(message: str) -> ApiError:
+    return ApiError(408, "body_timeout", message, "body")
+
+
 def error_body(code: str, message: str, field: str | None = None) -> dict:
     return {"error": {"code": code, "message": message, "field": field}}
 

@@ -1,7 +1,8 @@
 """Pure ASGI middleware that protects the service before any request reaches the pipeline.
 
 - BodyLimit counts body bytes as they stream in and stops at the limit (413). Content-Length is only used to
-  refuse early; a lying or absent header is caught by the count.
+  refuse early; a lying or absent header is caught by the count. The whole body must also arrive within a
+  deadline (408), so slow uploads cannot hold in-flight slots and starve real requests.
 - ConcurrencyLimit sheds load past `max_in_flight` requests on inference routes with 503 + Retry-After, so a
   burst queues a bounded amount of work instead of growing latency for everyone.
 - ApiKey compares the key in constant time (401 when configured and missing or wrong).
@@ -10,6 +11,7 @@ Rejections are reported through a callback (metrics), never by printing.
 
 from __future__ import annotations
 
+import asyncio
 import hmac
 import json
 import re
@@ -17,7 +19,7 @@ from collections.abc import Callable, Iterable
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.errors import error_body, too_large
+from service.errors import body_timeout, error_body, too_large
 
 OPEN_PATHS = frozenset({"/healthz", "/readyz", "/metrics", "/v2/health/live", "/v2/health/ready"})
 INFERENCE_PATHS = re.compile(r"^(/grasp|/v1/grasp|/v2/models/[^/]+(/versions/[^/]+)?/infer)$")
@@ -41,8 +43,8 @@ def header(scope: Scope, name: bytes) -> bytes | None:
 
 
 class BodyLimit:
-    def __init__(self, app: ASGIApp, max_bytes: int, on_reject: Callable[[str], None]) -> None:
-        self.app, self.max_bytes, self.on_reject = app, max_bytes, on_reject
+    def __init__(self, app: ASGIApp, max_bytes: int, on_reject: Callable[[str], None], timeout_s: float = 10.0) -> None:
+        self.app, self.max_bytes, self.on_reject, self.timeout_s = app, max_bytes, on_reject, timeout_s
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -53,13 +55,22 @@ class BodyLimit:
             self.on_reject("body_too_large")
             await send_error(send, 413, "too_large", f"body exceeds {self.max_bytes} bytes", "body")
             return
-        received = 0
+        received, complete = 0, False
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.timeout_s
 
         async def counted() -> Message:
-            nonlocal received
-            message = await receive()
+            nonlocal received, complete
+            if complete:  # after the body only a disconnect can come: no deadline for that wait
+                return await receive()
+            try:
+                message = await asyncio.wait_for(receive(), max(deadline - loop.time(), 0.0))
+            except TimeoutError:
+                self.on_reject("body_timeout")
+                raise body_timeout(f"the body did not arrive within {self.timeout_s:g} s") from None
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))
+                complete = not message.get("more_body", False)
                 if received > self.max_bytes:
                     self.on_reject("body_too_large")
                     raise too_large(f"body exceeds {self.max_bytes} bytes", "body")

@@ -13,6 +13,9 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+# Bounds wide enough for any real camera, narrow enough that the geometry cannot overflow or underflow.
+Focal = Annotated[float, Field(ge=1e-3, le=1e7, allow_inf_nan=False)]
+Principal = Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)]
 Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 Row4 = Annotated[list[Finite], Field(min_length=4, max_length=4)]
 Mode = Literal["depth", "grey_depth", "rgbd"]
@@ -44,10 +47,10 @@ class RgbImage(BaseModel):
 class Intrinsics(BaseModel):
     """Pinhole intrinsics in pixels of the frame as sent: {fx, fy, cx, cy} or ROS CameraInfo.K (row-major 3x3)."""
 
-    fx: Positive | None = None
-    fy: Positive | None = None
-    cx: Finite | None = None
-    cy: Finite | None = None
+    fx: Focal | None = None
+    fy: Focal | None = None
+    cx: Principal | None = None
+    cy: Principal | None = None
     K: Annotated[list[Finite], Field(min_length=9, max_length=9)] | None = None
     width: Side | None = Field(None, description="checked against the image when given")
     height: Side | None = Field(None, description="checked against the image when given")
@@ -56,8 +59,10 @@ class Intrinsics(BaseModel):
     def _complete(self) -> Intrinsics:
         if self.K is not None:
             k = self.K
-            if k[0] <= 0 or k[4] <= 0:
-                raise ValueError("K[0] (fx) and K[4] (fy) must be positive")
+            if not (1e-3 <= k[0] <= 1e7 and 1e-3 <= k[4] <= 1e7):
+                raise ValueError("K[0] (fx) and K[4] (fy) must be positive focal lengths (1e-3 to 1e7 px)")
+            if abs(k[2]) > 1e6 or abs(k[5]) > 1e6:
+                raise ValueError("K[2] (cx) and K[5] (cy) must lie within 1e6 px")
             if abs(k[6]) > 1e-9 or abs(k[7]) > 1e-9 or abs(k[8] - 1) > 1e-9:
                 raise ValueError("K's last row must be [0, 0, 1]")
         elif None in (self.fx, self.fy, self.cx, self.cy):

@@ -31,7 +31,11 @@ class Settings(BaseSettings):
         False, description="let idle ORT threads spin; off by default: spinning starves the decode and pre/post work"
     )
     warmup_runs: int = Field(2, ge=0, description="session.run calls per model before /readyz turns true")
-    max_in_flight: int = Field(8, ge=1, description="requests admitted to inference routes; past it 503")
+    max_in_flight: int = Field(
+        3, ge=1, description="requests admitted to inference routes, past it 503; about inference_workers + 2 keeps "
+        "the p99 of admitted requests within 3x the unloaded p99 under overload"
+    )
+    body_timeout_s: float = Field(10.0, gt=0, description="the whole request body must arrive within this (408)")
     retry_after_s: int = Field(1, ge=1, description="Retry-After sent with every 503")
     max_body_bytes: int = Field(
         32 * 1024 * 1024, ge=1024, description="request body limit (413), counted on the stream"

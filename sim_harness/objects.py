@@ -102,6 +102,10 @@ def random_urdfs(test: bool) -> list[ObjectSpec]:
             for i in ids if i.endswith("0") == test]
 
 
+class UnusableMesh(ValueError):
+    """A mesh with no finite vertices (pybullet_data ships a few): the scene draws another object instead."""
+
+
 @functools.lru_cache(maxsize=4096)
 def simplified_hull(mesh_path: str, max_points: int = 48) -> np.ndarray:
     """At most `max_points` vertices of the mesh's convex hull, spread by farthest-point sampling.
@@ -111,6 +115,9 @@ def simplified_hull(mesh_path: str, max_points: int = 48) -> np.ndarray:
     """
     with open(mesh_path) as f:
         vertices = np.array([[float(x) for x in line.split()[1:4]] for line in f if line.startswith("v ")])
+    vertices = vertices[np.isfinite(vertices).all(axis=1)] if len(vertices) else vertices.reshape(0, 3)
+    if len(vertices) < 4:
+        raise UnusableMesh(f"{mesh_path}: fewer than 4 finite vertices")
     hull = vertices[ConvexHull(vertices).vertices]
     if len(hull) <= max_points:
         return hull

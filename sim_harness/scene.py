@@ -13,7 +13,15 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from sim_harness.objects import LoadedObject, ObjectLoader, ObjectSpec, TextureBank, draw_spec, random_appearance
+from sim_harness.objects import (
+    LoadedObject,
+    ObjectLoader,
+    ObjectSpec,
+    TextureBank,
+    UnusableMesh,
+    draw_spec,
+    random_appearance,
+)
 from sim_harness.physics import Part, Physics, Pose
 
 
@@ -87,7 +95,10 @@ def build_scene(physics: Physics, loader: ObjectLoader, pool: Sequence[ObjectSpe
                 orientation = Rotation.from_euler("z", rng.uniform(-np.pi, np.pi)).as_quat()
             pose = Pose((radius * np.cos(phi), radius * np.sin(phi), z), tuple(orientation))
             appearance = random_appearance(spec, rng, len(texture_ids), cfg.texture_probability)
-            objects.append(loader.load(physics, spec, pose, appearance, texture_ids))
+            try:
+                objects.append(loader.load(physics, spec, pose, appearance, texture_ids))
+            except UnusableMesh:
+                continue  # the rng has moved on, so the next draw differs and the scene stays reproducible
             lo, hi = physics.aabb(objects[-1].body)
             if lo[2] < 0.0:  # lift it clear of the table before it is simulated
                 physics.set_pose(objects[-1].body, Pose((pose.position[0], pose.position[1], z - lo[2] + 0.005),

@@ -1,0 +1,19 @@
+"""Overload against the live server with its shipped settings: 4x the sustainable rate for a few seconds.
+
+The full-length run with figures and plot is `python -m bench.reliability overload`; this is its short form."""
+
+from __future__ import annotations
+
+from bench.reliability.load import synthetic_request
+from bench.reliability.overload import OverloadConfig, measure, verdict
+from bench.reliability.server import LiveServer
+
+
+def test_4x_overload_is_shed_fast_accepted_latency_holds_and_it_recovers(slow_model_dir):
+    with LiveServer(slow_model_dir) as server:
+        result = measure(server.url, synthetic_request(),
+                         OverloadConfig(factor=4.0, overload_s=3.0, recovery_s=2.0, unloaded_requests=20))
+        assert server.alive()
+    figures = {k: v for k, v in result.items() if k != "samples"}
+    print(figures)
+    assert verdict(result) == [], figures
