@@ -151,6 +151,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--name", help="model name in the manifest (default: the file name)")
     p.add_argument("--version", help="model version (default: package version + sha256 prefix)")
     p.set_defaults(func=cmd_export)
+
+    from model_export import quantize, triton
+
+    p = sub.add_parser("quantize", help="int8 (static, calibrated) and fp16 variants of a shipped model",
+                       description="Write NAME_int8.onnx / NAME_fp16.onnx with their manifests beside the source "
+                                   "model, calibrated on dataset frames, and record their accuracy cost.")
+    quantize.add_arguments(p)
+    p.set_defaults(func=quantize.run)
+
+    p = sub.add_parser("triton", help="write a Triton Inference Server model repository of the shipped models",
+                       description="ugnet_<mode>/config.pbtxt + ugnet_<mode>/1/model.onnx per shipped model, with "
+                                   "dynamic batching and a CPU instance group; names and shapes read from the ONNX.")
+    triton.add_arguments(p)
+    p.set_defaults(func=triton.run)
     return parser
 
 

@@ -1,0 +1,76 @@
+"""What the benchmarks of one `python -m bench` run share: options, frames, the model and its variants.
+
+Built once per process, so `all` exports or quantises a stand-in model at most once and every benchmark of the
+run measures the same files on the same frames.
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from bench.frames import BenchFrame, load_frames
+from bench.model_source import ModelFiles, resolve_model, resolve_variant
+from service.preprocess import choose_crop, preprocess
+from service.settings import Settings
+
+
+class BenchContext:
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.models_dir: Path = args.models
+        self.out_dir: Path = args.out
+        self.seconds: float = args.seconds
+        self.threads: int = args.threads
+        self._scratch = tempfile.mkdtemp(prefix="ugnet-bench-")
+        self.scratch = Path(self._scratch)
+
+    def close(self) -> None:
+        shutil.rmtree(self._scratch, ignore_errors=True)
+
+    def __enter__(self) -> BenchContext:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @cached_property
+    def frames_and_source(self) -> tuple[list[BenchFrame], str]:
+        return load_frames(self.args.data, self.args.frames, self.args.seed)
+
+    @property
+    def frames(self) -> list[BenchFrame]:
+        return self.frames_and_source[0]
+
+    @cached_property
+    def model(self) -> ModelFiles:
+        return resolve_model(self.models_dir, self.scratch, self.args.mode)
+
+    @cached_property
+    def inputs(self) -> list[np.ndarray]:
+        """[1, C, S, S] model inputs of the frames, made by the serving preprocessing."""
+        m = self.model.manifest
+        out = []
+        for f in self.frames:
+            crop = choose_crop(f.depth_m.shape[0], f.depth_m.shape[1], m.preprocess)
+            out.append(preprocess(f.depth_m, f.rgb, m.mode, m.preprocess, crop)[None])
+        return out
+
+    def variant(self, name: str) -> ModelFiles:
+        return resolve_variant(self.model, self.models_dir, self.scratch, name, [x[0] for x in self.inputs])
+
+    def settings(self, **overrides: object) -> Settings:
+        """The service's settings as a server started by this run would read them."""
+        values: dict = {"model_dir": self.models_dir, "intra_op_threads": self.threads, **overrides}
+        return Settings(**values)
+
+    def server_env(self, **extra: str) -> dict[str, str]:
+        return {"GRASP_INTRA_OP_THREADS": str(self.threads), **extra}
+
+    def common(self) -> dict:
+        """Fields every result carries."""
+        return {"model": self.model.describe(), "frames": self.frames_and_source[1], "intra_op_threads": self.threads}

@@ -1,0 +1,82 @@
+"""Every benchmark runs end to end with tiny budgets and writes its JSON (smoke tests; never timed assertions)."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from bench.__main__ import build_parser, main
+
+
+def run_bench(name: str, model_dir: Path, out: Path, *extra: str) -> dict:
+    rc = main([name, "--models", str(model_dir), "--out", str(out), "--frames", "2", "--seconds", "0.2",
+               "--threads", "1", *extra])
+    assert rc == 0
+    return json.loads((out / f"{name.replace('-', '_')}.json").read_text())
+
+
+def test_stages_splits_the_request_and_profiles_the_event_loop(model_dir: Path, tmp_path: Path) -> None:
+    result = run_bench("stages", model_dir, tmp_path)
+    stages = result["in_process"]["multipart"]
+    assert {"parse", "decode", "preprocess", "inference", "postprocess", "geometry", "serialise"} <= set(stages)
+    assert sum(stages[s]["share"] for s in ("parse", "decode", "preprocess", "inference", "postprocess",
+                                            "geometry", "serialise")) == pytest.approx(1.0, abs=0.01)
+    assert result["http"]["json"]["client"]["n"] >= 10
+    assert result["event_loop_profile"]["top_by_tottime"]
+    assert result["model"]["source"] == "shipped"
+
+
+def test_ladder_measures_every_rung_and_the_goal_ratios(model_dir: Path, tmp_path: Path) -> None:
+    result = run_bench("ladder", model_dir, tmp_path, "--concurrency", "1", "4")
+    rungs = {(lv["rung"], lv["concurrency"]) for lv in result["levels"]}
+    for rung in ("raw_fp32", "raw_int8", "pipeline", "http_multipart", "http_json", "http_multipart_1x1"):
+        assert (rung, 1) in rungs and (rung, 4) in rungs
+    assert {("torch_eager", 1), ("raw_fp16", 1), ("http_multipart_raw", 1)} <= rungs
+    http = next(lv for lv in result["levels"] if lv["rung"] == "http_multipart" and lv["concurrency"] == 4)
+    assert http["statuses"] == {"200": http["n"]} and http["server_peak_rss_mb"] > 0
+    assert set(result["ratios"]) >= {"http_multipart_p50_over_raw_p50", "http_json_p50_over_raw_p50",
+                                     "http_multipart_rps_c4_over_best_raw_rps", "ort_speedup_over_torch_eager",
+                                     "int8_speedup_over_fp32", "fp16_speedup_over_fp32"}
+    assert (tmp_path / "ladder.png").stat().st_size > 0
+
+
+def test_flops_compares_the_model_with_the_matmul_limit(model_dir: Path, tmp_path: Path) -> None:
+    result = run_bench("flops", model_dir, tmp_path, "--matmul-n", "256")
+    assert result["flops_per_frame"] == 2 * result["macs_per_frame"] > 0
+    assert result["matmul_gflops"]["before"] > 0
+    assert [r["variant"] for r in result["rows"]] == ["fp32", "int8"]
+
+
+def test_locust_counts_shed_requests_apart_from_failures(model_dir: Path, tmp_path: Path) -> None:
+    result = run_bench("locust", model_dir, tmp_path, "--locust-users", "3", "--locust-seconds", "3",
+                       "--spawn-rate", "3")
+    assert result["stats"]["POST /grasp"]["requests"] > 0
+    assert result["failure_share"] == 0.0
+    for name in result["files"]:
+        assert (tmp_path / name).exists()
+
+
+def test_ort_tuning_reports_a_recommendation_and_the_memory_ratchet(model_dir: Path, tmp_path: Path) -> None:
+    result = run_bench("ort-tuning", model_dir, tmp_path)
+    names = [c["config"] for c in result["configs"]]
+    assert names[:2] == ["service", "service (control)"]
+    assert {"spinning on", "opt disable", "arena off", "parallel", "fixed batch=1"} <= set(names)
+    fixed = next(m for m in result["memory"] if m["config"] == "fixed batch=1")
+    assert fixed["big_batch_error"] is not None  # a fixed shape refuses the batch instead of growing
+    assert result["recommendation"]
+
+
+def test_every_subcommand_has_help_naming_its_options(capsys: pytest.CaptureFixture) -> None:
+    for name in ("stages", "ladder", "flops", "locust", "ort-tuning", "all"):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args([name, "--help"])
+        assert "--models" in capsys.readouterr().out
+
+
+def test_a_gain_seen_in_only_one_half_of_the_rounds_is_not_a_recommendation() -> None:
+    from bench.ort_tuning import wins_both_halves
+
+    service = [1.0] * 10
+    assert wins_both_halves([0.8] * 10, service, noise=0.05)
+    assert not wins_both_halves([0.5] * 5 + [1.0] * 5, service, noise=0.05)
