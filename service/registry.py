@@ -36,10 +36,15 @@ class LoadedModel:
         return self.manifest.name
 
     def infer(self, batch: np.ndarray) -> dict[str, np.ndarray]:
-        """[N, C, S, S] float32 -> {output name: [N, 1, S, S]}."""
+        """[N, C, S, S] float32 -> {output name: [N, 1, S, S]}.
+
+        Frames run one at a time: the session then only ever sees batch 1, so its memory arena stays at the
+        size warm-up gave it (a single batch-8 call would grow a session's RSS from about 210 to 540 MiB for good),
+        and on a CPU a batch is no faster than its frames in turn.
+        """
         names = self.manifest.output_names
-        outputs = self.session.run(names, {self.manifest.input_name: batch})
-        return dict(zip(names, outputs, strict=True))
+        runs = [self.session.run(names, {self.manifest.input_name: batch[i : i + 1]}) for i in range(len(batch))]
+        return {n: np.concatenate([r[k] for r in runs]) if len(runs) > 1 else runs[0][k] for k, n in enumerate(names)}
 
 
 def session_options(settings: Settings) -> ort.SessionOptions:
