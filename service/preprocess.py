@@ -119,11 +119,21 @@ def inpaint_depth(depth_m: np.ndarray, radius_px: int = 3) -> np.ndarray:
 
 
 def resample_depth(depth_m: np.ndarray, crop: Crop) -> np.ndarray:
-    """Crop + resize depth as a valid-weighted average, so that holes shrink instead of smearing zeros."""
-    depth = np.asarray(depth_m, dtype=np.float32)
-    valid = valid_depth_mask(depth)
-    weight = crop_resize(valid.astype(np.float32), crop)
-    summed = crop_resize(np.where(valid, depth, 0.0).astype(np.float32), crop)
+    """Crop + resize depth as a valid-weighted average, so that holes shrink instead of smearing zeros.
+
+    Works on the crop's pixels only (masks of the whole frame would cost three times as much), and skips the
+    weighting when the crop has no hole.
+    """
+    patch = np.asarray(depth_m, dtype=np.float32)[crop.y0 : crop.y0 + crop.size, crop.x0 : crop.x0 + crop.size]
+    size = (crop.out_size, crop.out_size)
+    valid = valid_depth_mask(patch)
+    if valid.all():
+        return patch.copy() if crop.size == crop.out_size else cv2.resize(patch, size, interpolation=cv2.INTER_LINEAR)
+    weight = valid.astype(np.float32)
+    summed = np.where(valid, patch, np.float32(0.0))
+    if crop.size != crop.out_size:
+        weight = cv2.resize(weight, size, interpolation=cv2.INTER_LINEAR)
+        summed = cv2.resize(summed, size, interpolation=cv2.INTER_LINEAR)
     out = np.zeros_like(summed)
     ok = weight > 0.5
     out[ok] = summed[ok] / weight[ok]
@@ -153,16 +163,17 @@ def preprocess(
     depth_m: np.ndarray, rgb: np.ndarray | None, mode: str, cfg: PreprocessConfig, crop: Crop
 ) -> np.ndarray:
     """Frame -> network input [C, input_size, input_size] float32 in [0, 1], channels as the mode names them."""
-    channels = [depth_channel(depth_m, crop, cfg)]
-    if mode != "depth":
-        if rgb is None:
-            raise ValueError(f"mode {mode} needs an rgb image")
-        colour = crop_resize(rgb, crop).astype(np.float32) / cfg.rgb_scale
-        if mode == "grey_depth":
-            grey = cv2.cvtColor(colour, cv2.COLOR_RGB2GRAY)
-            channels.insert(0, grey)
-        elif mode == "rgbd":
-            channels = [colour[..., 0], colour[..., 1], colour[..., 2], channels[0]]
-        else:
-            raise ValueError(f"unknown mode {mode!r}")
-    return np.ascontiguousarray(np.stack(channels, axis=0), dtype=np.float32)
+    depth = depth_channel(depth_m, crop, cfg)
+    if mode == "depth":
+        return depth[np.newaxis]
+    if mode not in ("grey_depth", "rgbd"):
+        raise ValueError(f"unknown mode {mode!r}")
+    if rgb is None:
+        raise ValueError(f"mode {mode} needs an rgb image")
+    colour = crop_resize(rgb, crop)  # resized while still uint8: a third of the bytes to move
+    if mode == "grey_depth":
+        colour = cv2.cvtColor(colour, cv2.COLOR_RGB2GRAY)[..., np.newaxis]
+    out = np.empty((colour.shape[2] + 1, crop.out_size, crop.out_size), np.float32)
+    np.multiply(colour.transpose(2, 0, 1), np.float32(1.0 / cfg.rgb_scale), out=out[:-1], casting="unsafe")
+    out[-1] = depth
+    return out
