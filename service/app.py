@@ -113,7 +113,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         registry = await asyncio.to_thread(Registry.load, settings.model_dir, settings)
-        executor = ThreadPoolExecutor(settings.inference_workers, thread_name_prefix="grasp-worker")
+        # One thread per admitted request: decoding and pre/postprocessing of the next requests overlap the one
+        # inferring; the models' shared semaphore keeps ORT itself to `inference_workers` at a time.
+        executor = ThreadPoolExecutor(max(settings.max_in_flight, settings.inference_workers),
+                                      thread_name_prefix="grasp-worker")
         loop = asyncio.get_running_loop()
 
         async def run_in_worker(fn: Callable, *args: Any) -> Any:

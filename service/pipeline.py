@@ -163,7 +163,8 @@ def encode_maps(outputs: dict[str, np.ndarray], model: LoadedModel, crop: Crop, 
 class GraspPipeline:
     def __init__(self, registry: Registry, settings: Settings, metrics: Metrics) -> None:
         self.registry, self.settings, self.metrics = registry, settings, metrics
-        self.side = ThreadPoolExecutor(settings.inference_workers, thread_name_prefix="grasp-decode")
+        self.side = ThreadPoolExecutor(max(settings.max_in_flight, settings.inference_workers),
+                                       thread_name_prefix="grasp-decode")
 
     def close(self) -> None:
         self.side.shutdown(wait=True)

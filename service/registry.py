@@ -9,6 +9,7 @@ fails its readiness probe instead of quietly serving a fallback.
 from __future__ import annotations
 
 import logging
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,6 +31,7 @@ class LoadedModel:
     manifest: Manifest
     session: ort.InferenceSession
     onnx_path: Path
+    slots: threading.Semaphore = field(default_factory=lambda: threading.BoundedSemaphore(1))
 
     @property
     def name(self) -> str:
@@ -43,7 +45,8 @@ class LoadedModel:
         and on a CPU a batch is no faster than its frames in turn.
         """
         names = self.manifest.output_names
-        runs = [self.session.run(names, {self.manifest.input_name: batch[i : i + 1]}) for i in range(len(batch))]
+        with self.slots:  # at most `inference_workers` sessions compute at once; decoding runs around them
+            runs = [self.session.run(names, {self.manifest.input_name: batch[i : i + 1]}) for i in range(len(batch))]
         return {n: np.concatenate([r[k] for r in runs]) if len(runs) > 1 else runs[0][k] for k, n in enumerate(names)}
 
 
@@ -73,7 +76,7 @@ def check_signature(session: ort.InferenceSession, manifest: Manifest) -> None:
         raise ManifestError(f"model lacks outputs {missing}")
 
 
-def load_model(manifest_path: Path, settings: Settings) -> LoadedModel:
+def load_model(manifest_path: Path, settings: Settings, slots: threading.Semaphore | None = None) -> LoadedModel:
     manifest = Manifest.load(manifest_path)
     onnx_path = manifest.verify(manifest_path)
     try:
@@ -81,7 +84,7 @@ def load_model(manifest_path: Path, settings: Settings) -> LoadedModel:
     except Exception as exc:  # onnxruntime raises its own untyped errors for unreadable graphs
         raise ManifestError(f"{onnx_path}: onnxruntime cannot open it: {exc}") from exc
     check_signature(session, manifest)
-    model = LoadedModel(manifest, session, onnx_path)
+    model = LoadedModel(manifest, session, onnx_path, slots or threading.BoundedSemaphore(settings.inference_workers))
     blank = np.zeros((1, manifest.n_channels, manifest.input_size, manifest.input_size), np.float32)
     for _ in range(settings.warmup_runs):
         model.infer(blank)
@@ -96,12 +99,13 @@ class Registry:
     @classmethod
     def load(cls, model_dir: Path, settings: Settings) -> Registry:
         registry = cls()
+        slots = threading.BoundedSemaphore(settings.inference_workers)  # shared: the cores are, whichever model
         manifests = sorted(Path(model_dir).glob("*.json")) if Path(model_dir).is_dir() else []
         if not manifests:
             registry.problems.append(f"no model manifests (*.json beside *.onnx) in {model_dir}")
         for path in manifests:
             try:
-                model = load_model(path, settings)
+                model = load_model(path, settings, slots)
             except ManifestError as exc:
                 registry.problems.append(f"{path.name}: {exc}")
                 continue
