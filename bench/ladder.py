@@ -29,7 +29,7 @@ from tqdm import tqdm
 from bench.context import BenchContext
 from bench.load import Call, HttpCaller, LoadResult, closed_loop
 from bench.model_source import ModelFiles, serving_folder
-from bench.report import PressureWindow, latency_summary, table, write_result
+from bench.report import PressureWindow, latency_summary, pyplot, save_figure, table, write_result
 from bench.server import ProcessMonitor, ServiceProcess
 from service.metrics import Metrics
 from service.pipeline import GraspPipeline
@@ -179,11 +179,7 @@ def ratios(levels: list[dict]) -> dict:
 
 
 def plot(levels: list[dict], path: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     fig, (ax_lat, ax_rps) = plt.subplots(1, 2, figsize=(12, 4.5))
     for rung in dict.fromkeys(lv["rung"] for lv in levels):
         pts = sorted((lv for lv in levels if lv["rung"] == rung), key=lambda lv: lv["concurrency"])
@@ -200,9 +196,7 @@ def plot(levels: list[dict], path: Path, title: str) -> None:
         ax.grid(alpha=0.3)
     ax_lat.legend(fontsize=7)
     fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def run(ctx: BenchContext) -> dict:

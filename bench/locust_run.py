@@ -15,7 +15,7 @@ from pathlib import Path
 
 from bench.context import BenchContext
 from bench.model_source import serving_folder
-from bench.report import PressureWindow, table, write_result
+from bench.report import PressureWindow, pyplot, save_figure, table, write_result
 from bench.server import ProcessMonitor, ServiceProcess
 
 LOCUSTFILE = Path(__file__).resolve().parent / "locustfile.py"
@@ -46,11 +46,7 @@ def summarise(rows: list[dict]) -> dict[str, dict]:
 
 
 def plot(history: Path, png: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     rows = [r for r in read_stats(history) if r["Name"] == "Aggregated"]
     if not rows:
         return
@@ -68,9 +64,7 @@ def plot(history: Path, png: Path, title: str) -> None:
     ax_lat.legend(fontsize=8)
     ax_lat.grid(alpha=0.3)
     fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
+    save_figure(fig, png)
 
 
 def run(ctx: BenchContext) -> dict:

@@ -1,4 +1,5 @@
-"""What every benchmark result carries: latency summaries, the machine, CPU pressure, a printed table, the JSON.
+"""What every benchmark result carries: latency summaries, the machine, CPU pressure, a printed table, the JSON
+and the PNG.
 
 Latencies on a shared 2-core machine mean little without the contention they were measured under, so each
 result records the kernel's CPU pressure ("some" stall share) over exactly the time it ran.
@@ -13,9 +14,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 PRESSURE_FILE = Path("/proc/pressure/cpu")
 DEFAULT_RESULTS = Path(__file__).resolve().parent / "results"
@@ -128,3 +133,20 @@ def write_result(out_dir: Path, name: str, result: dict[str, Any]) -> Path:
     tmp.write_text(json.dumps(payload, indent=1) + "\n")
     tmp.replace(path)
     return path
+
+
+def pyplot() -> ModuleType:
+    """matplotlib.pyplot on the file-only Agg backend, imported at the first plot: runs that draw none skip it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig: Figure, path: Path) -> None:
+    """Every benchmark's PNG alike (tight layout, 110 dpi); closed, so a long series of runs does not pile up."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    pyplot().close(fig)

@@ -16,20 +16,20 @@ from pathlib import Path
 import httpx
 from tqdm import tqdm
 
-from bench.reliability.server import ROOT, LiveServer
+from bench.server import CHECK_ENV, ROOT, ServiceProcess
 
 DEFAULT_MODELS = ROOT / "service" / "models"
 DEFAULT_OUT = ROOT / "bench" / "results"
 
 
 def server_env(args: argparse.Namespace) -> dict[str, str]:
-    env = {"GRASP_INTRA_OP_THREADS": str(args.threads)}
+    env = {**CHECK_ENV, "GRASP_INTRA_OP_THREADS": str(args.threads)}
     if args.max_in_flight is not None:
         env["GRASP_MAX_IN_FLIGHT"] = str(args.max_in_flight)
     return env
 
 
-def write(result: dict, path: Path, server: LiveServer) -> None:
+def write(result: dict, path: Path, server: ServiceProcess) -> None:
     """JSON result, stamped with the models it was measured on (name, version, sha256)."""
     models = httpx.get(server.url + "/v1/models", timeout=10).json()["models"]
     result["served_models"] = [{k: m[k] for k in ("name", "version", "sha256")} for m in models]
@@ -38,7 +38,7 @@ def write(result: dict, path: Path, server: LiveServer) -> None:
     print(f"wrote {path}")
 
 
-def run_fuzz(args: argparse.Namespace, server: LiveServer) -> bool:
+def run_fuzz(args: argparse.Namespace, server: ServiceProcess) -> bool:
     from bench.reliability.fuzz import fuzz
 
     with tqdm(total=args.cases, desc="fuzz cases", unit="case") as bar:
@@ -50,8 +50,8 @@ def run_fuzz(args: argparse.Namespace, server: LiveServer) -> bool:
     return result["server_errors"] == 0 and result["schema_violations"] == 0 and result["server_alive"]
 
 
-def run_overload(args: argparse.Namespace, server: LiveServer) -> bool:
-    from bench.reliability.load import synthetic_request
+def run_overload(args: argparse.Namespace, server: ServiceProcess) -> bool:
+    from bench.load import synthetic_request
     from bench.reliability.overload import OverloadConfig, measure, plot, verdict
 
     cfg = OverloadConfig(factor=args.factor, overload_s=args.seconds, recovery_s=args.recovery_seconds)
@@ -65,14 +65,14 @@ def run_overload(args: argparse.Namespace, server: LiveServer) -> bool:
     return not result["misses"]
 
 
-def run_soak(args: argparse.Namespace, server: LiveServer) -> bool:
+def run_soak(args: argparse.Namespace, server: ServiceProcess) -> bool:
     import asyncio
 
-    from bench.reliability.load import closed_loop, synthetic_request
+    from bench.load import sampled_closed_loop, synthetic_request
     from bench.reliability.soak import plot, soak
 
     request = synthetic_request()
-    unloaded, elapsed = asyncio.run(closed_loop(server.url, request, 30))
+    unloaded, elapsed = asyncio.run(sampled_closed_loop(server.url, request, 30))
     rate = args.rate_fraction * sum(s.status == 200 for s in unloaded) / elapsed
     seconds = args.minutes * 60
     with tqdm(total=round(seconds), desc=f"soak at {rate:.1f} req/s", unit="s") as bar:
@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     if result_file.exists() and not args.force:
         print(f"{result_file} exists; --force runs {args.command} again")
         return 0
-    with LiveServer(args.models, env=server_env(args)) as server:
+    with ServiceProcess(args.models, env=server_env(args)) as server:
         ok = RUNS[args.command](args, server)
     print("PASS" if ok else "FAIL")
     return 0 if ok else 1

@@ -11,7 +11,8 @@ from __future__ import annotations
 import asyncio
 from dataclasses import dataclass
 
-from bench.reliability.load import Sample, closed_loop, open_loop, percentile_ms
+from bench.load import Sample, open_loop, percentile_ms, sampled_closed_loop
+from bench.report import pyplot, save_figure
 
 P99_RATIO_LIMIT = 3.0
 
@@ -38,8 +39,8 @@ def recovery_time_s(samples: list[Sample], drop_s: float, bound_s: float) -> flo
 
 
 def measure(url: str, request: dict, cfg: OverloadConfig) -> dict:
-    asyncio.run(closed_loop(url, request, 10))  # warm-up: connections, caches, allocator
-    unloaded, elapsed = asyncio.run(closed_loop(url, request, cfg.unloaded_requests))
+    asyncio.run(sampled_closed_loop(url, request, 10))  # warm-up: connections, caches, allocator
+    unloaded, elapsed = asyncio.run(sampled_closed_loop(url, request, cfg.unloaded_requests))
     sustainable = sum(s.status == 200 for s in unloaded) / elapsed
     rate = cfg.factor * sustainable
     phases = [(rate, cfg.overload_s), (cfg.recovery_factor * sustainable, cfg.recovery_s)]
@@ -92,11 +93,7 @@ def verdict(result: dict) -> list[str]:
 
 
 def plot(result: dict, path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     samples = result["samples"]
     fig, ax = plt.subplots(figsize=(9, 4.5))
     for status, colour in ((200, "tab:blue"), (503, "tab:orange")):
@@ -114,6 +111,4 @@ def plot(result: dict, path) -> None:
     ax.set_title(f"{result['offered_rps']} req/s offered ({result['config']['factor']}x sustainable): "
                  f"shed {result['shed_rate']:.0%}, p99 ratio {result['p99_ratio']}")
     ax.legend(loc="upper right", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)

@@ -11,7 +11,8 @@ import asyncio
 import time
 from collections.abc import Callable
 
-from bench.reliability.load import Sample, open_loop, percentile_ms
+from bench.load import Sample, open_loop, percentile_ms
+from bench.report import pyplot, save_figure
 
 RSS_GROWTH_LIMIT = 0.05
 WARMUP_FRACTION = 0.1
@@ -59,11 +60,7 @@ def soak(url: str, request: dict, rate: float, seconds: float, rss_bytes: Callab
 
 
 def plot(result: dict, path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     t, mib = zip(*result["rss_mib"], strict=True)
     fig, ax = plt.subplots(figsize=(8, 4))
     ax.plot(t, mib, marker=".", label="server RSS")
@@ -74,6 +71,4 @@ def plot(result: dict, path) -> None:
     ax.set_title(f"soak {result['seconds'] / 60:.1f} min at {result['rate_rps']} req/s: growth "
                  f"{result['rss_growth']:+.1%}, {result['errors']} errors of {result['requests']}")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)

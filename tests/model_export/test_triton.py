@@ -3,29 +3,11 @@
 import re
 from pathlib import Path
 
-import numpy as np
-import onnx
 import pytest
-from onnx import TensorProto, helper, numpy_helper
 
 from model_export.triton import build_repository
-from service.manifest import MODES, OUTPUT_NAMES, Manifest, ManifestError, sha256_file
-
-
-def tiny_onnx(path: Path, channels: int, size: int = 32) -> None:
-    """A 1x1 conv to four maps, split into the four named outputs: the real I/O contract, tiny weights."""
-    weight = numpy_helper.from_array(np.random.default_rng(0).normal(size=(4, channels, 1, 1)).astype(np.float32), "w")
-    nodes = [
-        helper.make_node("Conv", ["input", "w"], ["maps"]),
-        helper.make_node("Split", ["maps"], list(OUTPUT_NAMES), axis=1, num_outputs=4),
-    ]
-    graph = helper.make_graph(
-        nodes, "tiny",
-        [helper.make_tensor_value_info("input", TensorProto.FLOAT, ["batch", channels, size, size])],
-        [helper.make_tensor_value_info(n, TensorProto.FLOAT, ["batch", 1, size, size]) for n in OUTPUT_NAMES],
-        [weight],
-    )
-    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)]), str(path))
+from service.manifest import MODES, OUTPUT_NAMES, ManifestError, sha256_file
+from tests.tiny_models import build_model
 
 
 @pytest.fixture
@@ -33,11 +15,7 @@ def models(tmp_path) -> Path:
     folder = tmp_path / "models"
     folder.mkdir()
     for mode in ("depth", "rgbd"):
-        onnx_path = folder / f"ugnet_{mode}.onnx"
-        tiny_onnx(onnx_path, MODES[mode])
-        Manifest(name=f"ugnet_{mode}", mode=mode, onnx_file=onnx_path.name, sha256=sha256_file(onnx_path)).save(
-            onnx_path.with_suffix(".json")
-        )
+        build_model(folder, f"ugnet_{mode}", mode, size=32)
     return folder
 
 

@@ -1,8 +1,8 @@
-"""Fixtures for the reliability tests: the service tests' tiny models and scene (imported, not copied), a model
+"""Fixtures for the reliability tests: the service tests' tiny models and scene (imported, not copied), models
 slow enough to hold requests in flight, and live `python -m service` processes on loopback.
 
-The tiny test models come from tests/service/conftest.py, loaded by path because importlib mode gives conftest
-files no import name; its `model_dir`, `scene` and `kit` fixtures are re-exported here unchanged.
+The service tests' `model_dir`, `scene` and `kit` fixtures come from tests/service/conftest.py, loaded by path
+because importlib mode gives conftest files no import name, and are re-exported here unchanged.
 """
 
 from __future__ import annotations
@@ -13,13 +13,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from types import SimpleNamespace
 
-import numpy as np
-import onnx
 import pytest
-from onnx import TensorProto, helper, numpy_helper
 
-from bench.reliability.server import LiveServer
-from service.manifest import Manifest, sha256_file
+from bench.server import CHECK_ENV, ServiceProcess
+from tests.tiny_models import build_slow_model
 
 _spec = importlib.util.spec_from_file_location(
     "service_test_fixtures", Path(__file__).resolve().parents[1] / "service" / "conftest.py"
@@ -30,45 +27,6 @@ _spec.loader.exec_module(service_fixtures)
 model_dir = service_fixtures.model_dir
 scene = service_fixtures.scene
 kit = service_fixtures.kit
-
-SIZE = 304
-
-
-def build_slow_model(directory: Path, name: str, convs: int, channels: int = 16) -> Path:
-    """A depth model whose inference costs `convs` 3x3 convolutions at 304 x 304 (about 10-20 ms each on one
-    thread), so tests can hold a request in flight for a known while without patching the server."""
-    rng = np.random.default_rng(0)
-    inits = [numpy_helper.from_array(rng.normal(0, 0.1, (channels, 1, 3, 3)).astype(np.float32), "w_in")]
-    nodes = [helper.make_node("Conv", ["input", "w_in"], ["h0"], pads=[1, 1, 1, 1])]
-    for k in range(convs):
-        inits.append(numpy_helper.from_array(rng.normal(0, 0.1, (channels, channels, 3, 3)).astype(np.float32),
-                                             f"w{k}"))
-        nodes.append(helper.make_node("Conv", [f"h{k}", f"w{k}"], [f"h{k + 1}"], pads=[1, 1, 1, 1]))
-    inits += [
-        numpy_helper.from_array(np.array([1], np.int64), "axes"),
-        numpy_helper.from_array(np.zeros((), np.float32), "zero"),
-        numpy_helper.from_array(np.full((), 0.4, np.float32), "width_val"),
-        numpy_helper.from_array(np.ones((), np.float32), "one"),
-    ]
-    nodes += [
-        helper.make_node("ReduceMean", [f"h{convs}", "axes"], ["mean"], keepdims=1),
-        helper.make_node("Sigmoid", ["mean"], ["q"]),
-        helper.make_node("Mul", ["q", "zero"], ["blank"]),
-        helper.make_node("Add", ["blank", "one"], ["cos2"]),
-        helper.make_node("Identity", ["blank"], ["sin2"]),
-        helper.make_node("Add", ["blank", "width_val"], ["width"]),
-    ]
-    inputs = [helper.make_tensor_value_info("input", TensorProto.FLOAT, ["N", 1, SIZE, SIZE])]
-    outputs = [helper.make_tensor_value_info(n, TensorProto.FLOAT, ["N", 1, SIZE, SIZE])
-               for n in ("q", "cos2", "sin2", "width")]
-    model = helper.make_model(helper.make_graph(nodes, name, inputs, outputs, inits),
-                              opset_imports=[helper.make_opsetid("", 18)], ir_version=8)
-    onnx.checker.check_model(model)
-    onnx_path = directory / f"{name}.onnx"
-    onnx.save(model, onnx_path)
-    Manifest(name=name, mode="depth", onnx_file=onnx_path.name, sha256=sha256_file(onnx_path), version="test-slow",
-             arch="test_conv_chain", training={"data": "none (test model)"}).save(directory / f"{name}.json")
-    return onnx_path
 
 
 @pytest.fixture(scope="session")
@@ -87,9 +45,9 @@ def drain_model_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def live(model_dir: Path) -> Iterator[LiveServer]:
+def live(model_dir: Path) -> Iterator[ServiceProcess]:
     """One `python -m service` per test module, serving the tiny models."""
-    with LiveServer(model_dir) as server:
+    with ServiceProcess(model_dir, env=CHECK_ENV) as server:
         yield server
 
 

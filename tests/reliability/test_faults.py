@@ -16,7 +16,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from bench.reliability.server import LiveServer
+from bench.server import CHECK_ENV, ServiceProcess
 
 
 def break_model(model_dir: Path, target: Path, damage: str) -> None:
@@ -50,7 +50,7 @@ def break_model(model_dir: Path, target: Path, damage: str) -> None:
 )
 def test_broken_model_file_is_logged_not_ready_and_no_crash(model_dir, tmp_path, damage, logged):
     break_model(model_dir, tmp_path, damage)
-    with LiveServer(tmp_path, wait_ready=False) as server:
+    with ServiceProcess(tmp_path, env=CHECK_ENV, wait_ready=False) as server:
         ready = httpx.get(server.url + "/readyz", timeout=5)
         grasp = httpx.post(server.url + "/grasp", json={}, timeout=5)
         assert ready.status_code == 503 and logged in ready.json()["reason"]
@@ -141,7 +141,7 @@ def test_sigterm_stops_readiness_drains_in_flight_requests_then_exits(drain_mode
     and only then does the process exit, with status 0."""
     depth, _, K, T = scene
     body = kit.json_body(depth, None, K, T)
-    with LiveServer(drain_model_dir, env={"GRASP_MAX_IN_FLIGHT": "8"}) as server:
+    with ServiceProcess(drain_model_dir, env={**CHECK_ENV, "GRASP_MAX_IN_FLIGHT": "8"}) as server:
         done: list[tuple[int, float]] = []
 
         def grasp() -> None:

@@ -4,13 +4,13 @@ The full-length run with figures and plot is `python -m bench.reliability overlo
 
 from __future__ import annotations
 
-from bench.reliability.load import synthetic_request
+from bench.load import synthetic_request
 from bench.reliability.overload import OverloadConfig, measure, verdict
-from bench.reliability.server import LiveServer
+from bench.server import CHECK_ENV, ServiceProcess
 
 
 def test_4x_overload_is_shed_fast_accepted_latency_holds_and_it_recovers(slow_model_dir):
-    with LiveServer(slow_model_dir) as server:
+    with ServiceProcess(slow_model_dir, env=CHECK_ENV) as server:
         result = measure(server.url, synthetic_request(),
                          OverloadConfig(factor=4.0, overload_s=3.0, recovery_s=2.0, unloaded_requests=20))
         assert server.alive()

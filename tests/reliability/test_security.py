@@ -22,7 +22,7 @@ from pathlib import Path
 import httpx
 from packaging.requirements import Requirement
 
-from bench.reliability.server import ROOT, LiveServer
+from bench.server import CHECK_ENV, ROOT, ServiceProcess
 
 SERVICE = ROOT / "service"
 PICKLING_MODULES = {"pickle", "_pickle", "cPickle", "dill", "cloudpickle", "joblib", "shelve", "marshal", "torch"}
@@ -46,7 +46,8 @@ def test_api_key_guards_every_route_but_health(model_dir, kit, scene):
     depth, rgb, K, T = scene
     body = kit.json_body(depth, rgb, K, T)
     key = "k3y-" + "x" * 40
-    with LiveServer(model_dir, env={"GRASP_API_KEY": key}) as server, httpx.Client(base_url=server.url) as http:
+    with (ServiceProcess(model_dir, env={**CHECK_ENV, "GRASP_API_KEY": key}) as server,
+          httpx.Client(base_url=server.url) as http):
         refused = {
             "none": http.post("/grasp", json=body),
             "wrong": http.post("/grasp", json=body, headers={"x-api-key": "k3y-" + "y" * 40}),
@@ -71,7 +72,7 @@ def test_api_key_guards_every_route_but_health(model_dir, kit, scene):
 def test_refusals_on_open_inference_routes_are_answered_and_logged_without_a_crash(model_dir):
     """A 401 on a /v2 route is refused before routing; labelling it for the access log must not raise (which
     drops the connection and loses the metric)."""
-    with LiveServer(model_dir, env={"GRASP_API_KEY": "secret"}) as server:
+    with ServiceProcess(model_dir, env={**CHECK_ENV, "GRASP_API_KEY": "secret"}) as server:
         statuses = [httpx.get(server.url + "/v2/models/tiny_depth").status_code,  # one connection each: a crash
                     httpx.post(server.url + "/v2/models/tiny_depth/infer", json={}).status_code,  # resets it
                     httpx.get(server.url + "/healthz").status_code]
@@ -173,8 +174,8 @@ def test_server_writes_nothing_outside_the_temp_dir(model_dir, kit, scene, tmp_p
     (hooks / "sitecustomize.py").write_text(textwrap.dedent(WRITE_AUDIT))
     log = tmp_path / "writes.log"
     depth, rgb, K, T = scene
-    env = {"PYTHONPATH": str(hooks), "GRASP_TEST_WRITE_LOG": str(log)}
-    with LiveServer(model_dir, env=env) as server:
+    env = {**CHECK_ENV, "PYTHONPATH": str(hooks), "GRASP_TEST_WRITE_LOG": str(log)}
+    with ServiceProcess(model_dir, env=env) as server:
         options = {"return_maps": True, "return_overlay": True, "top_k": 3}
         assert httpx.post(server.url + "/grasp", json=kit.json_body(depth, rgb, K, T, **options),
                           timeout=30).status_code == 200

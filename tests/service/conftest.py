@@ -1,8 +1,9 @@
-"""Tiny ONNX models with the real I/O names and shapes, built here with onnx.helper, and a synthetic scene.
+"""The service tests' models (tiny_depth and tiny_rgbd from tests/tiny_models.py), a synthetic scene, and the
+request builders, for test modules as the `kit` fixture.
 
-The default model's Q map is 1 - normalised depth (nearest surface best), so a box on a table attracts the
-grasp like a trained network would; `constant_maps` models output fixed maps for exact geometry checks.
-Everything is written to pytest's tmp dirs, never into service/models.
+The tiny models' Q map is 1 - normalised depth (nearest surface best), so a box on a table attracts the grasp
+like a trained network would; `kit.build_model(..., q=kit.peak_map(...))` models output fixed maps for exact
+geometry checks. Everything is written to pytest's tmp dirs, never into service/models.
 """
 
 from __future__ import annotations
@@ -14,69 +15,12 @@ from types import SimpleNamespace
 
 import cv2
 import numpy as np
-import onnx
 import pytest
 from fastapi.testclient import TestClient
-from onnx import TensorProto, helper, numpy_helper
 
 from service.app import create_app
-from service.manifest import MODES, Manifest, sha256_file
 from service.settings import Settings
-
-SIZE = 304
-OUTPUTS = ("q", "cos2", "sin2", "width")
-
-
-def _const(name: str, array: np.ndarray) -> onnx.TensorProto:
-    return numpy_helper.from_array(np.asarray(array, np.float32), name)
-
-
-def build_model(
-    directory: Path, name: str, mode: str, q: np.ndarray | None = None, angle: float = 0.0, width_px: float = 60.0
-) -> Path:
-    """NAME.onnx + NAME.json in directory. q: fixed [304, 304] Q map, or None for Q = 1 - depth channel."""
-    channels = MODES[mode]
-    nodes = [
-        helper.make_node("Slice", ["input", "c0", "c1", "axis1"], ["depth"]),
-        helper.make_node("Mul", ["depth", "zero"], ["blank"]),
-        helper.make_node("Add", ["blank", "cos_val"], ["cos2"]),
-        helper.make_node("Add", ["blank", "sin_val"], ["sin2"]),
-        helper.make_node("Add", ["blank", "width_val"], ["width"]),
-    ]
-    inits = [
-        numpy_helper.from_array(np.array([channels - 1], np.int64), "c0"),
-        numpy_helper.from_array(np.array([channels], np.int64), "c1"),
-        numpy_helper.from_array(np.array([1], np.int64), "axis1"),
-        _const("zero", 0.0),
-        _const("cos_val", np.cos(2 * angle)),
-        _const("sin_val", np.sin(2 * angle)),
-        _const("width_val", width_px / 150.0),
-    ]
-    if q is None:
-        nodes.append(helper.make_node("Sub", ["one", "depth"], ["q"]))
-        inits.append(_const("one", 1.0))
-    else:
-        nodes.append(helper.make_node("Add", ["blank", "q_val"], ["q"]))
-        inits.append(_const("q_val", np.asarray(q, np.float32)[None, None]))
-    inputs = [helper.make_tensor_value_info("input", TensorProto.FLOAT, ["N", channels, SIZE, SIZE])]
-    outputs = [helper.make_tensor_value_info(n, TensorProto.FLOAT, ["N", 1, SIZE, SIZE]) for n in OUTPUTS]
-    graph = helper.make_graph(nodes, name, inputs, outputs, inits)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)], ir_version=8)
-    onnx.checker.check_model(model)
-    onnx_path = directory / f"{name}.onnx"
-    onnx.save(model, onnx_path)
-    manifest = Manifest(
-        name=name, mode=mode, onnx_file=onnx_path.name, sha256=sha256_file(onnx_path), version="test-1",
-        arch="test_constant" if q is not None else "test_nearest", training={"data": "none (test model)"},
-        evaluation={"image_wise_accuracy": None},
-    )
-    manifest.save(directory / f"{name}.json")
-    return onnx_path
-
-
-def peak_map(row: int, col: int, sigma: float = 3.0) -> np.ndarray:
-    rr, cc = np.mgrid[0:SIZE, 0:SIZE]
-    return np.exp(-((rr - row) ** 2 + (cc - col) ** 2) / (2 * sigma**2)).astype(np.float32)
+from tests.tiny_models import build_model, peak_map
 
 
 @pytest.fixture(scope="session")

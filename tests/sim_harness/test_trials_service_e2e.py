@@ -4,48 +4,18 @@ import argparse
 import json
 
 import numpy as np
-import onnx
 import pytest
-from onnx import TensorProto, helper
 
 from client import GraspClient, InvalidInputError
-from service.manifest import Manifest, sha256_file
 from sim_harness.trials import add_arguments, run, serve
-
-SIZE = 304
-
-
-def tiny_rgbd_model(folder):
-    """Q = 1 - normalised depth (nearest surface wins), angle 0, width 45 px: real I/O names, no training."""
-    const = {name: helper.make_tensor(name, TensorProto.FLOAT, [], [v]) for name, v in
-             (("one", 1.0), ("zero", 0.0), ("w", 0.3))}
-    idx = {name: helper.make_tensor(name, TensorProto.INT64, [1], [v]) for name, v in
-           (("s", 3), ("e", 4), ("ax", 1))}
-    nodes = [
-        helper.make_node("Slice", ["input", "s", "e", "ax"], ["d"]),
-        helper.make_node("Sub", ["one", "d"], ["q"]),
-        helper.make_node("Mul", ["d", "zero"], ["sin2"]),
-        helper.make_node("Add", ["sin2", "one"], ["cos2"]),
-        helper.make_node("Add", ["sin2", "w"], ["width"]),
-    ]
-    outputs = [helper.make_tensor_value_info(n, TensorProto.FLOAT, ["N", 1, SIZE, SIZE])
-               for n in ("q", "cos2", "sin2", "width")]
-    graph = helper.make_graph(nodes, "tiny", [helper.make_tensor_value_info("input", TensorProto.FLOAT,
-                                                                           ["N", 4, SIZE, SIZE])],
-                              outputs, initializer=[*const.values(), *idx.values()])
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
-    onnx.checker.check_model(model)
-    path = folder / "tiny_rgbd.onnx"
-    onnx.save(model, path)
-    Manifest(name="tiny_rgbd", mode="rgbd", onnx_file=path.name, sha256=sha256_file(path)).save(
-        folder / "tiny_rgbd.json")
+from tests.tiny_models import build_model
 
 
 @pytest.fixture
 def models(tmp_path):
     folder = tmp_path / "models"
     folder.mkdir()
-    tiny_rgbd_model(folder)
+    build_model(folder, "tiny_rgbd", "rgbd", width_px=45.0)  # Q = 1 - depth: the nearest surface wins
     return folder
 
 
