@@ -215,6 +215,18 @@ def write_samples(out: Path, indices: list[int]) -> list[str]:
     return paths
 
 
+def generation_runs(out: Path, run_s: float, generated: int, workers: int | None) -> dict:
+    """Every run that generated images (a resumed dataset has several), so the rate survives a no-op rerun."""
+    previous = out / "dataset.json"
+    runs = json.loads(previous.read_text()).get("run", {}).get("runs", []) if previous.exists() else []
+    if generated:
+        runs.append({"images_generated": generated, "wall_s": round(run_s, 1), "workers": workers})
+    total_images, total_s = sum(r["images_generated"] for r in runs), sum(r["wall_s"] for r in runs)
+    return {"images_generated": total_images, "wall_s": round(total_s, 1),
+            "images_per_minute": total_images / total_s * 60 if total_images and total_s > 0 else None,
+            "workers": workers, "runs": runs}
+
+
 def summarise(out: Path, images: int, seed: int, args: dict, run_s: float, generated: int) -> dict:
     metas = [json.loads(Path(f"{image_stem(out, i)}meta.json").read_text()) for i in range(images)]
     pos_retest = [r for m in metas for r in m["retest"]["positive"]]
@@ -235,9 +247,7 @@ def summarise(out: Path, images: int, seed: int, args: dict, run_s: float, gener
             "negative_retests": len(neg_retest),
             "negative_hold_rate": float(np.mean(neg_retest)) if neg_retest else None,
         },
-        "run": {"images_generated": generated, "wall_s": run_s,
-                "images_per_minute": generated / run_s * 60 if generated and run_s > 0 else None,
-                "workers": args.get("workers")},
+        "run": generation_runs(out, run_s, generated, args.get("workers")),
         "timing_s_per_image": per_image,
         "height_m": {"min": float(min(m["height_m"] for m in metas)), "max": float(max(m["height_m"] for m in metas))},
     }

@@ -102,6 +102,10 @@ def test_rerun_skips_finished_images_and_redoes_incomplete_ones(generated):
     Path(f"{dataset.image_stem(generated, 1)}d.tiff").unlink()
     assert main(["dataset", "--out", str(generated), "--workers", "1", *SMALL]) == 0
     summary = json.loads((generated / "dataset.json").read_text())
-    assert summary["run"]["images_generated"] == 1
+    assert summary["run"]["runs"][-1]["images_generated"] == 1
+    assert summary["run"]["images_generated"] == sum(r["images_generated"] for r in summary["run"]["runs"])
     assert first.stat().st_mtime_ns == before
+    assert main(["dataset", "--out", str(generated), "--workers", "1", *SMALL]) == 0  # nothing left to do
+    again = json.loads((generated / "dataset.json").read_text())["run"]
+    assert again["runs"] == summary["run"]["runs"] and again["images_per_minute"] == summary["run"]["images_per_minute"]
     assert Path(f"{dataset.image_stem(generated, 1)}d.tiff").exists()
