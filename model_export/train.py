@@ -215,7 +215,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     dataset = GraspDataset(train_samples, cfg.mode, pre, post.width_scale_px,
                            AugmentConfig() if cfg.augment else None, cfg.seed)
     model.train()
-    stopped = False
+    stopped = cfg.max_steps is not None and progress["global_step"] >= cfg.max_steps  # a finished run stays finished
     while progress["epoch"] < cfg.epochs and not stopped:
         epoch = progress["epoch"]
         dataset.set_epoch(epoch)
