@@ -78,3 +78,16 @@ def test_training_targets_follow_the_augmented_image(tmp_path, writers):
     dataset.set_epoch(1)
     assert not torch.equal(first[1], dataset[0][1])
     assert np.isclose(float(first[1][0].max()), 1.0)
+
+
+def test_rerunning_a_run_that_reached_max_steps_changes_nothing(tmp_path, writers):
+    data = tmp_path / "data"
+    writers.write_cornell(data, 8)
+    cfg = TrainConfig(data=str(data), mode="depth", out=str(tmp_path / "run"), epochs=3, batch_size=2,
+                      input_size=32, seed=4, max_steps=2)
+    train(cfg)
+    before = load_checkpoint(tmp_path / "run" / "last.pt")
+    train(TrainConfig(**{**cfg.__dict__, "resume": True}))
+    after = load_checkpoint(tmp_path / "run" / "last.pt")
+    assert after["progress"] == before["progress"] == {"epoch": 0, "step_in_epoch": 2, "global_step": 2}
+    assert all(torch.equal(before["model"][k], after["model"][k]) for k in before["model"])
