@@ -73,8 +73,12 @@ def measure(url: str, request: dict, cfg: OverloadConfig) -> dict:
     }
 
 
-def verdict(result: dict) -> list[str]:
-    """The bars of the issue that a result misses (empty: all met)."""
+def verdict(result: dict, latency_bars: bool = True) -> list[str]:
+    """The bars of the issue that a result misses (empty: all met).
+
+    `latency_bars=False` keeps only the behavioural ones (shed with Retry-After, nothing else, recovery): latency
+    ratios are figures for the benchmark on a quiet machine, not for a test suite on a shared one.
+    """
     misses = []
     if result["shed"] == 0:
         misses.append("nothing was shed at the offered rate")
@@ -82,10 +86,10 @@ def verdict(result: dict) -> list[str]:
         misses.append(f"{result['shed_without_retry_after']} 503s without Retry-After")
     if result["other_count"]:
         misses.append(f"{result['other_count']} answers neither 200 nor 503: {result['other']}")
-    if result["shed"] and (result["shed_p50_ms"] > result["unloaded_p50_ms"]
+    if latency_bars and result["shed"] and (result["shed_p50_ms"] > result["unloaded_p50_ms"]
                            or result["shed_p99_ms"] > P99_RATIO_LIMIT * result["unloaded_p99_ms"]):
         misses.append(f"shedding is slow: 503 p50 {result['shed_p50_ms']} ms, p99 {result['shed_p99_ms']} ms")
-    if result["p99_ratio"] is None or result["p99_ratio"] > P99_RATIO_LIMIT:
+    if latency_bars and (result["p99_ratio"] is None or result["p99_ratio"] > P99_RATIO_LIMIT):
         misses.append(f"accepted p99 is {result['p99_ratio']}x the unloaded p99 (limit {P99_RATIO_LIMIT}x)")
     if result["recovery_s"] is None:
         misses.append("did not recover after the load dropped")
