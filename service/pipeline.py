@@ -174,7 +174,7 @@ class GraspPipeline:
         clock = Stopwatch(t0)
         req = parse_body(body, content_type)
         frame = decode_frame(req, self.settings.max_pixels, self.side)
-        model = self.registry.choose(req.options.mode, frame.rgb is not None)
+        model = self.registry.choose(req.options.mode, frame.rgb is not None, req.options.model)
         clock.lap("decode")
         x, crop = model_input(frame, model)
         clock.lap("preprocess")

@@ -133,8 +133,16 @@ class Registry:
                 return model
         return None
 
-    def choose(self, mode: str | None, has_rgb: bool) -> LoadedModel:
+    def choose(self, mode: str | None, has_rgb: bool, name: str | None = None) -> LoadedModel:
         """The model a request asked for, or the best one for the channels it sent (422 when none fits)."""
+        if name is not None:
+            model = self.models.get(name)
+            if model is None:
+                raise invalid(f"no model named {name!r} is loaded (loaded: {sorted(self.models)})", "options.model",
+                              "unknown_model")
+            if model.manifest.mode != "depth" and not has_rgb:
+                raise invalid(f"model {name} needs an rgb image", "rgb", "missing_rgb")
+            return model
         if mode is None:
             model = self.default_for(has_rgb)
             if model is None:

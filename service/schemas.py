@@ -91,6 +91,10 @@ class Workspace(BaseModel):
 
 class Options(BaseModel):
     mode: Mode | None = Field(None, description="which model; default: best loaded model for the channels sent")
+    model: Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9_.-]+$")] | None = Field(
+        None, description="a loaded model by name (see /v1/models), e.g. the int8 variant ugnet_rgbd_int8; "
+        "takes precedence over mode"
+    )
     roi: Annotated[list[int], Field(min_length=4, max_length=4)] | None = Field(
         None, description="[x, y, w, h] in frame pixels; the model sees the square around it"
     )

@@ -194,3 +194,13 @@ def test_request_id_is_echoed_or_made(client):
     assert client.get("/healthz", headers={"x-request-id": "robot-42"}).headers["x-request-id"] == "robot-42"
     made = client.get("/healthz", headers={"x-request-id": "bad id\nforged"}).headers["x-request-id"]
     assert made != "bad id\nforged" and len(made) == 32
+
+
+def test_a_model_can_be_chosen_by_name(client, kit, scene):
+    depth, rgb, K, T = scene
+    named = client.post("/grasp", json=kit.json_body(depth, rgb, K, T, model="tiny_depth", mode="rgbd")).json()
+    assert named["model"]["name"] == "tiny_depth"  # the name wins over the mode
+    r = client.post("/grasp", json=kit.json_body(depth, rgb, K, T, model="no_such_model"))
+    assert r.status_code == 422 and r.json()["error"]["field"] == "options.model"
+    r = client.post("/grasp", json=kit.json_body(depth, None, K, T, model="tiny_rgbd"))
+    assert r.status_code == 422 and r.json()["error"]["field"] == "rgb"

@@ -73,7 +73,7 @@ def test_default_model_follows_the_channels_sent(client):
     depth, rgb, K, T = box_scene()
     d = {"data": b64png((depth * 1000).astype(np.uint16)), "encoding": "png", "depth_scale": 0.001}
     with_rgb = {"depth": d, "rgb": {"data": b64png(rgb[:, :, ::-1]), "encoding": "png"}, "intrinsics": K}
-    assert client.post("/grasp", json=with_rgb).json()["model"]["mode"] == "rgbd"
+    assert client.post("/grasp", json=with_rgb).json()["model"]["name"] == "ugnet_rgbd"  # fp32, not a variant
     assert client.post("/grasp", json={"depth": d, "intrinsics": K}).json()["model"]["mode"] == "depth"
 
 
