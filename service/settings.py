@@ -32,7 +32,7 @@ class Settings(BaseSettings):
     )
     warmup_runs: int = Field(2, ge=0, description="session.run calls per model before /readyz turns true")
     max_in_flight: int = Field(
-        3, ge=1, description="requests admitted to inference routes, past it 503; about inference_workers + 2 keeps "
+        2, ge=1, description="requests admitted to inference routes, past it 503; inference_workers + 1 keeps "
         "the p99 of admitted requests within 3x the unloaded p99 under overload"
     )
     body_timeout_s: float = Field(10.0, gt=0, description="the whole request body must arrive within this (408)")
