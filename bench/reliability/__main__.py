@@ -116,7 +116,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     over.add_argument("--seconds", type=float, default=10.0, help="length of the overload phase (default 10)")
     over.add_argument("--recovery-seconds", type=float, default=5.0, help="low-load phase after it (default 5)")
     soak = sub.add_parser("soak", parents=[common], help="steady load for minutes; RSS growth and errors",
-                          description="Bar: RSS growth < 5 %% after warm-up and no error at all.")
+                          description="Bar: RSS growth < 5 % after warm-up and no error at all.")
     soak.add_argument("--minutes", type=float, default=3.0, help="duration (default 3; the issue's bar is 30)")
     soak.add_argument("--rate-fraction", type=float, default=0.5,
                       help="offered rate as a fraction of the measured sustainable rate (default 0.5)")
