@@ -47,9 +47,7 @@ class PixelGrasp:
 
 def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
     """Wrap to [-pi/2, pi/2): a grasp and the same grasp turned by pi are one grasp."""
-    return (np.asarray(angle) + math.pi / 2) % math.pi - math.pi / 2 if isinstance(angle, np.ndarray) else (
-        (angle + math.pi / 2) % math.pi - math.pi / 2
-    )
+    return (angle + math.pi / 2) % math.pi - math.pi / 2
 
 
 def _blur(image: np.ndarray, sigma: float) -> np.ndarray:
