@@ -50,7 +50,8 @@ def cmd_predict(args: argparse.Namespace) -> int:
     extrinsics = camera.pop("extrinsics", None)
     depth, depth_scale = read_depth(Path(args.depth), args.depth_scale)
     rgb = read_rgb(Path(args.rgb)) if args.rgb else None
-    options = {"top_k": args.top_k, "mode": args.mode, "min_quality": args.min_quality, "table_z": args.table_z}
+    options = {"top_k": args.top_k, "mode": args.mode, "min_quality": args.min_quality, "table_z": args.table_z,
+               "max_width_m": args.max_width}
     client = GraspClient(args.server, timeout=args.timeout, retry=RetryPolicy(retries=args.retries),
                          wire="json" if args.json else "multipart", depth_encoding=args.depth_encoding,
                          api_key=args.api_key)
@@ -88,6 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", choices=["depth", "grey_depth", "rgbd"], help="model to use (default: best for inputs)")
     p.add_argument("--min-quality", type=float, help="drop grasps below this quality")
     p.add_argument("--table-z", type=float, help="base-frame table height; grasps not above it are invalid")
+    p.add_argument("--max-width", type=float, help="the gripper's largest opening in metres; wider grasps are invalid")
     p.add_argument("--depth-encoding", choices=DEPTH_ENCODINGS, default="png",
                    help="how depth goes on the wire (png = 16-bit mm, npy/tiff = float32 m)")
     p.add_argument("--json", action="store_true", help="send a JSON body (base64 images) instead of multipart")

@@ -101,9 +101,13 @@ def to_robot(grasp: PixelGrasp, z: float, cam: Pinhole, T_base_camera: np.ndarra
 
 
 def validity(
-    position: np.ndarray, workspace: tuple[list[float], list[float]] | None, table_z: float | None
+    position: np.ndarray, workspace: tuple[list[float], list[float]] | None, table_z: float | None,
+    width_m: float | None = None, max_width_m: float | None = None,
 ) -> str | None:
-    """Why a grasp is invalid by the paper's Algorithm 1 (outside the workspace, not above the table), or None."""
+    """Why a grasp is invalid by the paper's Algorithm 1 (outside the workspace, not above the table), or because
+    the gripper cannot open that wide; None when it is valid."""
+    if max_width_m is not None and width_m is not None and width_m > max_width_m:
+        return "too_wide"
     if workspace is not None:
         lo, hi = workspace
         if any(p < a or p > b for p, a, b in zip(position, lo, hi, strict=True)):

@@ -122,7 +122,7 @@ def grasp_json(g: PixelGrasp, frame: Frame, window_px: int) -> dict:
     r = to_robot(g, z, frame.camera, T)
     if reason is None:
         box = (options.workspace.min, options.workspace.max) if options.workspace is not None else None
-        reason = validity(r.position, box, options.table_z)
+        reason = validity(r.position, box, options.table_z, r.width_m, options.max_width_m)
     return {
         "quality": round(g.quality, 6),
         "valid": reason is None,

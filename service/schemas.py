@@ -102,6 +102,9 @@ class Options(BaseModel):
     min_quality: float = Field(0.0, ge=0.0, le=1.0)
     workspace: Workspace | None = None
     table_z: Finite | None = Field(None, description="base-frame z of the table; grasps not above it are invalid")
+    max_width_m: Annotated[float, Field(gt=0.0, le=10.0)] | None = Field(
+        None, description="the gripper's largest opening; wider grasps are invalid (too_wide)"
+    )
     drop_invalid: bool = Field(False, description="drop invalid grasps instead of flagging them")
     return_maps: bool = Field(False, description="return the Q / angle / width maps (model-input pixels)")
     maps_format: Literal["png", "npy"] = Field("png", description="png: 16-bit with offset/scale; npy: float32")
@@ -160,7 +163,9 @@ class RobotOut(BaseModel):
 class GraspOut(BaseModel):
     quality: float
     valid: bool
-    reason: str | None = Field(None, description="why the grasp is invalid: no_depth, outside_workspace, below_table")
+    reason: str | None = Field(
+        None, description="why the grasp is invalid: no_depth, too_wide, outside_workspace, below_table"
+    )
     pixel: PixelOut
     camera: CameraOut
     robot: RobotOut

@@ -57,6 +57,7 @@ class TrialConfig:
     robot: str = "floating"
     seed: int = 0
     max_predictions: int = 3  # Algorithm 1's re-prediction, at most this many frames per trial
+    top_k: int = 5  # per frame, the best of this many grasps that is valid and reachable is executed (paper: 1)
     grasp_depth_m: float = _LABELLED.grasp_depth_m  # fingertips this far beyond the surface ...
     tip_clearance_m: float = _LABELLED.table_clearance_m  # ... but no closer to the table
     pregrasp_m: float = 0.10
@@ -126,17 +127,24 @@ class TrialRunner:
                 self.oracle.set_grasp(oracle_grasp(self.physics, body, robot.base))
             result = self.client.predict(
                 depth, frame.intrinsics.to_dict(), T_base_camera, None if self.cfg.mode == "depth" else frame.rgb,
-                mode=self.cfg.mode, top_k=1, table_z=table_z, workspace=robot.workspace.to_wire())
-            g = result.best
-            if g is None or g.robot is None:
-                rejected.append("no_grasp")
-            elif not g.valid:
-                rejected.append(g.reason or "invalid")
-            elif not all(robot.reachable(pose) for pose in grasp_tcp(g, table_z, self.cfg)):
-                rejected.append("unreachable")
-            else:
-                return result, (g, frame), rejected
+                mode=self.cfg.mode, top_k=self.cfg.top_k, table_z=table_z, workspace=robot.workspace.to_wire(),
+                max_width_m=robot.max_opening_m)
+            reasons = [self._rejection(g, robot, table_z) for g in result.grasps]
+            for rank, (g, reason) in enumerate(zip(result.grasps, reasons, strict=True)):
+                if reason is None:
+                    return result, (g, frame, rank), rejected
+            rejected.append(reasons[0] if reasons else "no_grasp")
         return result, None, rejected
+
+    def _rejection(self, g: Grasp, robot: Robot, table_z: float) -> str | None:
+        """Why Algorithm 1 would not execute this grasp, or None."""
+        if g.robot is None:
+            return "no_grasp"
+        if not g.valid:
+            return g.reason or "invalid"
+        if not all(robot.reachable(pose) for pose in grasp_tcp(g, table_z, self.cfg)):
+            return "unreachable"
+        return None
 
     def run(self, height_m: float, index: int) -> dict[str, Any]:
         """One trial; returns its record (everything needed to replay and judge it)."""
@@ -160,12 +168,13 @@ class TrialRunner:
             "predictions": len(rejected) + (accepted is not None), "rejected": rejected,
             "model": asdict(result.model),
             "planning_ms": _finite(result.timing.total_ms), "round_trip_ms": result.timing.round_trip_ms,
-            "grasp": None, "executed": False, "opening_m": None, "lift_m": 0.0, "fingers_touching": [False, False],
+            "grasp": None, "grasp_rank": None,
+            "executed": False, "opening_m": None, "lift_m": 0.0, "fingers_touching": [False, False],
             "success": False, "strict_success": False, "robust": False,
         }
         if accepted is not None:
-            g, frame = accepted
-            record["grasp"] = asdict(g)
+            g, frame, rank = accepted
+            record["grasp"], record["grasp_rank"] = asdict(g), rank
             if self.snapshot_dir is not None:
                 save_png(str(self.snapshot_dir / f"{record['trial']}.png"), draw_grasps(frame.rgb, [g]))
             record.update(self._execute(robot, obj.body, g, table_z, start_pose))
@@ -282,6 +291,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed; a run is deterministic for a seed")
     parser.add_argument("--max-predictions", type=int, default=3,
                         help="frames to try per trial while the grasp is invalid or unreachable (default 3)")
+    parser.add_argument("--top-k", type=int, default=5,
+                        help="grasps asked per frame; the best valid, reachable one is executed (default 5; the "
+                             "paper's Algorithm 1 is 1)")
     parser.add_argument("--out", type=Path, required=True,
                         help="output folder: trials.jsonl, summary.json, table_i.md, table_i.png; "
                              "re-running resumes, and runs of other modes or robots add to the same table")
@@ -294,7 +306,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Runs `python -m sim_harness trials`; prints the Table I markdown at the end."""
     cfg = TrialConfig(heights_m=tuple(args.heights), trials_per_height=args.trials, mode=args.mode,
-                      robot=args.robot, seed=args.seed, max_predictions=args.max_predictions)
+                      robot=args.robot, seed=args.seed, max_predictions=args.max_predictions,
+                      top_k=args.top_k)
     specs = object_set(args.objects)
     args.out.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:

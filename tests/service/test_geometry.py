@@ -136,3 +136,5 @@ def test_validity_follows_algorithm_1():
     assert validity(np.array([0.9, 0.0, 0.03]), box, 0.0) == "outside_workspace"
     assert validity(np.array([0.5, 0.0, -0.01]), box, 0.0) == "below_table"
     assert validity(np.array([0.5, 0.0, 0.0]), None, 0.0) == "below_table"
+    assert validity(np.array([0.5, 0.0, 0.03]), box, 0.0, width_m=0.09, max_width_m=0.08) == "too_wide"
+    assert validity(np.array([0.5, 0.0, 0.03]), box, 0.0, width_m=0.07, max_width_m=0.08) is None

@@ -135,6 +135,15 @@ def test_workspace_and_table_flag_or_drop(client, kit, scene):
     assert dropped == []
 
 
+def test_max_width_flags_grasps_the_gripper_cannot_open_to(client, kit, scene):
+    depth, rgb, K, T = scene
+    grasps = _grasps(client.post("/grasp", json=kit.json_body(depth, rgb, K, T, top_k=5)))
+    widest = max(g["robot"]["width_m"] for g in grasps)
+    capped = _grasps(client.post("/grasp", json=kit.json_body(depth, rgb, K, T, top_k=5, max_width_m=widest * 0.99)))
+    assert [g["reason"] == "too_wide" for g in capped] == [g["robot"]["width_m"] > widest * 0.99 for g in grasps]
+    assert client.post("/grasp", json=kit.json_body(depth, rgb, K, T, max_width_m=-1.0)).status_code == 422
+
+
 def test_roi_moves_the_crop(client, kit, scene):
     depth, rgb, K, T = scene
     g = _grasps(client.post("/grasp", json=kit.json_body(depth, rgb, K, T, roi=[0, 0, 200, 200])))[0]

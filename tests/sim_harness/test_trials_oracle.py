@@ -23,6 +23,10 @@ SIMPLE_SHAPES = [
 ]
 
 
+LOOKING_DOWN = [[1, 0, 0, 0.5], [0, -1, 0, 0.0], [0, 0, -1, 0.45], [0, 0, 0, 1]]  # image up = base +y
+BASE_META = {"intrinsics": {"fx": 474, "fy": 471, "cx": 320, "cy": 240}, "extrinsics": LOOKING_DOWN}
+
+
 def oracle_run(tmp_path, robot, trials, heights=(0.35, 0.55), seed=1):
     cfg = TrialConfig(heights_m=heights, trials_per_height=trials, robot=robot, seed=seed)
     with OracleService() as oracle, GraspClient(oracle.url) as client:
@@ -79,6 +83,27 @@ def test_invalid_grasps_are_re_predicted_at_most_n_times(tmp_path):
     assert len(calls) == 2 and record["predictions"] == 2
     assert record["rejected"] == ["below_table", "below_table"]
     assert not record["executed"] and not record["success"]
+
+
+def test_the_best_valid_grasp_of_the_top_k_is_executed(tmp_path):
+    asked = []
+
+    def first_below_table(request):
+        meta = json.loads(request.content) if request.headers["content-type"].startswith("application/json") else None
+        asked.append(meta)
+        options = {"table_z": 0.02}
+        body = grasp_response(OracleGrasp((0.5, 0.0, 0.01), 0.0, 0.04), {**BASE_META, "options": options})
+        body["grasps"] += grasp_response(OracleGrasp((0.5, 0.0, 0.03), 0.0, 0.04),
+                                         {**BASE_META, "options": options})["grasps"]
+        body["timing_ms"] = {"decode": 0, "preprocess": 0, "inference": 0, "postprocess": 0, "total": 1.0}
+        return httpx.Response(200, json=body)
+
+    cfg = TrialConfig(heights_m=(0.45,), trials_per_height=1, top_k=2)
+    with GraspClient("http://planner", transport=httpx.MockTransport(first_below_table), wire="json") as client:
+        [record] = run_trials(client, SIMPLE_SHAPES, cfg, tmp_path)
+    assert asked[0]["options"]["top_k"] == 2 and asked[0]["options"]["max_width_m"] == pytest.approx(0.08)
+    assert record["rejected"] == [] and record["predictions"] == 1 and record["grasp_rank"] == 1
+    assert record["grasp"]["robot"]["z"] == pytest.approx(0.03)
 
 
 def test_oracle_response_follows_the_pixel_and_yaw_conventions():
