@@ -25,6 +25,8 @@ BENCHMARKS = {
     "flops": ("bench.flops", "model FLOPs per frame against this machine's measured float32 matmul FLOP/s"),
     "locust": ("bench.locust_run", "headless locust run posting real frames (503 counted as shed); CSV, HTML "
                                    "and PNG report"),
+    "architectures": ("bench.architectures", "UG-Net V2 beside the GG-CNN2 and GR-ConvNet baselines: parameters, "
+                                             "GMAC, ONNX size, raw and pipeline latency, offline accuracy"),
     "ort-tuning": ("bench.ort_tuning", "sweep onnxruntime session options on raw session.run and say which the "
                                        "service should use"),
 }

@@ -33,8 +33,10 @@ class ModelFiles:
                 "sha256": m.sha256[:12], "onnx_bytes": self.onnx_path.stat().st_size, "source": self.source}
 
 
-def find_model(models_dir: Path, mode: str = "rgbd", variant: str | None = None) -> ModelFiles | None:
-    """The first model of that mode (and variant; None = the float32 original) whose checksum holds."""
+def find_model(models_dir: Path, mode: str = "rgbd", variant: str | None = None,
+               arch: str = "ugnet_v2") -> ModelFiles | None:
+    """The first model of that architecture, mode and variant (None = the float32 original) whose checksum
+    holds."""
     if not models_dir.is_dir():
         return None
     for path in sorted(models_dir.glob("*.json")):
@@ -43,7 +45,7 @@ def find_model(models_dir: Path, mode: str = "rgbd", variant: str | None = None)
             manifest.verify(path)
         except ManifestError:
             continue
-        if manifest.mode == mode and manifest.training.get("variant") == variant:
+        if manifest.mode == mode and manifest.arch == arch and manifest.training.get("variant") == variant:
             return ModelFiles(path, manifest, "shipped")
     return None
 
@@ -60,7 +62,8 @@ def random_model(scratch: Path, mode: str = "rgbd", arch: str = "ugnet_v2", seed
     from service.preprocess import PreprocessConfig
 
     scratch.mkdir(parents=True, exist_ok=True)
-    onnx_path = scratch / f"bench_{mode}.onnx"
+    stem = f"bench_{mode}" if arch == "ugnet_v2" else f"bench_{arch}_{mode}"
+    onnx_path = scratch / f"{stem}.onnx"
     if onnx_path.with_suffix(".json").exists():
         manifest = Manifest.load(onnx_path.with_suffix(".json"))
         return ModelFiles(onnx_path.with_suffix(".json"), manifest, "random-init stand-in")
@@ -70,9 +73,9 @@ def random_model(scratch: Path, mode: str = "rgbd", arch: str = "ugnet_v2", seed
              "preprocess": PreprocessConfig().to_dict(), "postprocess": PostprocessConfig().to_dict(),
              "training": {"data": "none: random initial weights, for timing only", "seed": seed},
              "split": {"val": []}, "best": {}}
-    checkpoint = scratch / f"bench_{mode}.pt"
+    checkpoint = scratch / f"{stem}.pt"
     save_checkpoint(checkpoint, state)
-    manifest = export(checkpoint, onnx_path, name=f"bench_{mode}", version="random-init")
+    manifest = export(checkpoint, onnx_path, name=stem, version="random-init")
     return ModelFiles(onnx_path.with_suffix(".json"), manifest, "random-init stand-in")
 
 

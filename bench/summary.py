@@ -54,6 +54,11 @@ def write_summary(out_dir: Path, results: dict[str, dict]) -> Path:
         parts += ["## FLOPs", f"{f['flops_per_frame'] / 1e9:.2f} GFLOP per frame; float32 matmul limit "
                   f"{f['matmul_gflops']['before']:.0f} GFLOP/s (n = {f['matmul_gflops']['n']}).",
                   md_table(f["rows"], ["variant", "p50_ms", "achieved_gflops", "fraction_of_matmul"])]
+    if "architectures" in results:
+        parts += ["## Architectures (same frames, same pipeline)",
+                  md_table(results["architectures"]["rows"],
+                           ["arch", "name", "source", "parameters", "gmac_per_frame", "onnx_mb", "raw_p50_ms",
+                            "pipeline_p50_ms", "top1_image_wise", "top1_object_wise"])]
     if "ort-tuning" in results:
         t = results["ort-tuning"]
         parts += ["## ORT session options", md_table(t["configs"], ["config", "p50_ms", "p95_ms", "vs_service"]),

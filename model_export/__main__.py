@@ -29,7 +29,7 @@ def cmd_train(args: argparse.Namespace) -> None:
         resume=args.resume, max_steps=args.max_steps, val_every=args.val_every,
         checkpoint_every=args.checkpoint_every, threads=args.threads, workers=args.workers,
         augment=not args.no_augment, input_size=args.input_size, crop_fraction=args.crop_fraction,
-        bf16=args.bf16, init_from=args.init_from,
+        bf16=args.bf16, init_from=args.init_from, lr_schedule=args.lr_schedule,
     )
     best = train(cfg)
     print(json.dumps({"best": best, "run": args.out}, indent=1))
@@ -124,6 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bfloat16 autocast for the forward pass (about 2x faster on CPUs with AMX/AVX-512 BF16)")
     p.add_argument("--init-from", help="start from this checkpoint (any mode: the first convolution is mapped "
                                        "channel by channel, e.g. fine-tune depth from rgbd)")
+    p.add_argument("--lr-schedule", choices=("constant", "cosine"), default="constant",
+                   help="constant (paper), or cosine decay to 2%% of --lr over --max-steps (or all epochs)")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("evaluate", help="rectangle-metric accuracy of a checkpoint or an ONNX model",

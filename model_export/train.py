@@ -9,6 +9,7 @@ and `curves.png`. Batch order is a seeded permutation per epoch and augmentation
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -59,6 +60,18 @@ class TrainConfig:
     crop_fraction: float = 1.0
     bf16: bool = False
     init_from: str | None = None
+    lr_schedule: str = "constant"  # or "cosine": decays to COSINE_FLOOR x lr over the run's steps
+
+
+COSINE_FLOOR = 0.02
+
+
+def learning_rate(cfg: TrainConfig, step: int, total_steps: int) -> float:
+    """The rate for optimiser step `step` (0-based); a function of the step alone, so resumed runs match."""
+    if cfg.lr_schedule == "constant":
+        return cfg.lr
+    progress = min(step / max(total_steps, 1), 1.0)
+    return cfg.lr * (COSINE_FLOOR + (1 - COSINE_FLOOR) * 0.5 * (1 + math.cos(math.pi * progress)))
 
 
 def map_losses(outputs: tuple[torch.Tensor, ...], targets: torch.Tensor) -> torch.Tensor:
@@ -178,7 +191,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         "data": str(cfg.data), "dataset": dataset_info(Path(cfg.data)), "images": len(samples),
         "split": {**split.summary(), "file": str(out / "split.json")},
         "augment": AugmentConfig().to_dict() if cfg.augment else None,
-        "loss": "sum of per-map MSE, lambda = 1", "optimiser": f"Adam lr={cfg.lr}", "batch_size": cfg.batch_size,
+        "loss": "sum of per-map MSE, lambda = 1", "optimiser": f"Adam lr={cfg.lr} ({cfg.lr_schedule})",
+        "batch_size": cfg.batch_size,
         "precision": "bf16 autocast" if cfg.bf16 else "fp32", "init_from": cfg.init_from,
     }
 
@@ -215,6 +229,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     dataset = GraspDataset(train_samples, cfg.mode, pre, post.width_scale_px,
                            AugmentConfig() if cfg.augment else None, cfg.seed)
     model.train()
+    total_steps = cfg.max_steps or cfg.epochs * math.ceil(len(dataset) / cfg.batch_size)
     stopped = cfg.max_steps is not None and progress["global_step"] >= cfg.max_steps  # a finished run stays finished
     while progress["epoch"] < cfg.epochs and not stopped:
         epoch = progress["epoch"]
@@ -231,6 +246,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
                 outputs = model(x)
             losses = map_losses(tuple(o.float() for o in outputs), y)
             optimiser.zero_grad(set_to_none=True)
+            for group in optimiser.param_groups:
+                group["lr"] = learning_rate(cfg, progress["global_step"], total_steps)
             losses.sum().backward()
             optimiser.step()
             losses = losses.detach()

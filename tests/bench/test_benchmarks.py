@@ -48,6 +48,18 @@ def test_flops_compares_the_model_with_the_matmul_limit(model_dir: Path, tmp_pat
     assert [r["variant"] for r in result["rows"]] == ["fp32", "int8"]
 
 
+def test_architectures_times_every_architecture_on_the_same_frames(model_dir: Path, tmp_path: Path) -> None:
+    baselines = tmp_path / "baselines"
+    result = run_bench("architectures", model_dir, tmp_path, "--baselines", str(baselines), "--archs", "ugnet_v2",
+                       "ggcnn2")  # GR-ConvNet (20 GMAC) takes the same path, at several times the cost
+    rows = {r["arch"]: r for r in result["rows"]}
+    assert set(rows) == {"ugnet_v2", "ggcnn2"}
+    assert rows["ugnet_v2"]["source"] == "shipped" and rows["ggcnn2"]["source"] == "random-init stand-in"
+    assert rows["ggcnn2"]["parameters"] == 72_484
+    for row in rows.values():
+        assert 0 < row["raw_p50_ms"] < row["pipeline_p50_ms"] and row["gmac_per_frame"] > 0
+
+
 def test_locust_counts_shed_requests_apart_from_failures(model_dir: Path, tmp_path: Path) -> None:
     result = run_bench("locust", model_dir, tmp_path, "--locust-users", "3", "--locust-seconds", "3",
                        "--spawn-rate", "3")

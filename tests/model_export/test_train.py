@@ -10,7 +10,7 @@ from model_export.checkpoint import load_checkpoint
 from model_export.datasets import load_dataset
 from model_export.datasets.torch_dataset import GraspDataset
 from model_export.network import build_network
-from model_export.train import TrainConfig, map_losses, train
+from model_export.train import COSINE_FLOOR, TrainConfig, learning_rate, map_losses, train
 from service.preprocess import PreprocessConfig
 
 
@@ -48,10 +48,11 @@ def test_one_epoch_writes_checkpoints_metrics_and_curves_then_resumes(trained_ru
     assert load_checkpoint(run / "last.pt")["progress"] == {"epoch": 2, "step_in_epoch": 0, "global_step": 8}
 
 
-def test_a_run_resumed_mid_epoch_matches_the_uninterrupted_run(tmp_path, writers):
+@pytest.mark.parametrize("schedule", ["constant", "cosine"])
+def test_a_run_resumed_mid_epoch_matches_the_uninterrupted_run(tmp_path, writers, schedule):
     data = tmp_path / "data"
     writers.write_cornell(data, 8)
-    common = dict(data=str(data), mode="depth", epochs=1, batch_size=2, input_size=32, seed=4)
+    common = dict(data=str(data), mode="depth", epochs=1, batch_size=2, input_size=32, seed=4, lr_schedule=schedule)
     train(TrainConfig(out=str(tmp_path / "straight"), **common))
     train(TrainConfig(out=str(tmp_path / "split"), max_steps=1, **common))
     assert load_checkpoint(tmp_path / "split" / "last.pt")["progress"]["step_in_epoch"] == 1
@@ -59,6 +60,15 @@ def test_a_run_resumed_mid_epoch_matches_the_uninterrupted_run(tmp_path, writers
     straight = load_checkpoint(tmp_path / "straight" / "last.pt")["model"]
     resumed = load_checkpoint(tmp_path / "split" / "last.pt")["model"]
     assert all(torch.equal(straight[k], resumed[k]) for k in straight)
+
+
+def test_cosine_schedule_decays_from_the_rate_to_its_floor():
+    cfg = TrainConfig(data="", mode="depth", out="", lr=1e-3, lr_schedule="cosine")
+    rates = [learning_rate(cfg, step, 100) for step in range(101)]
+    assert rates[0] == pytest.approx(1e-3) and rates[-1] == pytest.approx(COSINE_FLOOR * 1e-3)
+    assert rates[50] == pytest.approx((1 + COSINE_FLOOR) / 2 * 1e-3)
+    assert all(a >= b for a, b in zip(rates[:-1], rates[1:], strict=True))
+    assert learning_rate(TrainConfig(data="", mode="depth", out="", lr=1e-3), 90, 100) == 1e-3
 
 
 def test_resume_refuses_a_different_mode(trained_run):
