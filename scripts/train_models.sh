@@ -6,15 +6,15 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
-IMAGES=${IMAGES:-1200}
+IMAGES=${IMAGES:-3000}
 SEED=${SEED:-2026}
 STEPS_RGBD=${STEPS_RGBD:-3000}
-STEPS_FT=${STEPS_FT:-600}
+STEPS_FT=${STEPS_FT:-500}
 TEST_IMAGES=${TEST_IMAGES:-200}
 DATA=data/synth
 OBJECT_TEST=data/synth_test_objects
 LABELS=(--antipodal 16 --random 4 --retests 1)
-TRAIN=(--epochs 30 --batch-size 4 --bf16 --crop-fraction 0.6 --val-every 0 --resume)
+TRAIN=(--epochs 30 --batch-size 4 --bf16 --crop-fraction 0.6 --val-every 400 --lr-schedule cosine --resume)
 
 # Training images come from the train object split; the object-wise test set from objects never trained on
 # (pybullet_data random_urdfs ids ending in 0), the same objects the closed-loop trials use.
@@ -37,3 +37,6 @@ for mode in rgbd grey_depth depth; do
   "$PY" -m model_export export --checkpoint "$run/best.pt" --out "service/models/ugnet_$mode.onnx" \
     --evaluation "$run/image_wise.json" "$run/object_wise.json"
 done
+# The int8 variant of the RGB-D model, calibrated on training frames, with its accuracy cost on the test split.
+"$PY" -m model_export quantize --onnx service/models/ugnet_rgbd.onnx --data "$DATA" --split runs/ugnet_rgbd/split.json \
+  --eval-data "$DATA" --variants int8

@@ -124,7 +124,9 @@ class Registry:
         return bool(self.models) and not self.problems
 
     def by_mode(self, mode: str) -> LoadedModel | None:
-        return next((m for m in self.models.values() if m.manifest.mode == mode), None)
+        """The model of that mode, the float32 original before its variants (int8, fp16), whatever the names."""
+        fitting = [m for m in self.models.values() if m.manifest.mode == mode]
+        return min(fitting, key=lambda m: m.manifest.training.get("variant") is not None, default=None)
 
     def default_for(self, has_rgb: bool) -> LoadedModel | None:
         for mode in PREFERENCE[has_rgb]:

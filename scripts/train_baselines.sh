@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# Table II baselines: GG-CNN2 and GR-ConvNet (RGB-D) trained on the same synthetic set and split as UG-Net V2,
+# evaluated image-wise and object-wise by the same code, exported with manifests to runs/baselines/ARCH/, and run
+# through the same closed-loop trials, served by the same service. Run scripts/train_models.sh first (its data,
+# split and object-wise test set). Seeded and resumable like it.
+# Knobs (environment): STEPS_GGCNN2, STEPS_GRCONVNET, TRIALS (per height), SEED.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PY:-.venv/bin/python}
+SEED=${SEED:-2026}
+STEPS_GGCNN2=${STEPS_GGCNN2:-800}
+STEPS_GRCONVNET=${STEPS_GRCONVNET:-400}
+TRIALS=${TRIALS:-50}
+DATA=data/synth
+OBJECT_TEST=data/synth_test_objects
+TRAIN=(--data "$DATA" --mode rgbd --split runs/ugnet_rgbd/split.json --seed "$SEED" --epochs 30 --batch-size 4
+       --bf16 --crop-fraction 0.6 --val-every 400 --lr-schedule cosine --resume)
+
+baseline() {  # ARCH STEPS [train flags...]
+  local arch=$1 steps=$2 run=runs/baselines/$1
+  shift 2
+  "$PY" -m model_export train --arch "$arch" --out "$run" --max-steps "$steps" "${TRAIN[@]}" "$@"
+  "$PY" -m model_export evaluate --checkpoint "$run/best.pt" --data "$DATA" --split "$run/split.json" \
+    --subset test --out "$run/image_wise.json"
+  "$PY" -m model_export evaluate --checkpoint "$run/best.pt" --data "$OBJECT_TEST" --out "$run/object_wise.json"
+  mkdir -p "$run/model"
+  "$PY" -m model_export export --checkpoint "$run/best.pt" --out "$run/model/${arch}_rgbd.onnx" \
+    --evaluation "$run/image_wise.json" "$run/object_wise.json"
+  "$PY" -m sim_harness trials --serve "$run/model" --objects test --heights 0.35 0.45 0.55 --trials "$TRIALS" \
+    --mode rgbd --robot panda --seed 0 --out "runs/trials_$arch" --snapshots
+}
+
+baseline ggcnn2 "$STEPS_GGCNN2"
+baseline grconvnet "$STEPS_GRCONVNET" --input-size 224  # GR-ConvNet's own input size; 20 GMAC a frame at 304
