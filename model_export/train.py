@@ -226,6 +226,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
                                                      indent=1) + "\n")
         plot_curves(history, out / "curves.png")
 
+    model = model.to(memory_format=torch.channels_last)  # oneDNN's fast layout on CPU: ~1.5x per step with bf16
     dataset = GraspDataset(train_samples, cfg.mode, pre, post.width_scale_px,
                            AugmentConfig() if cfg.augment else None, cfg.seed)
     model.train()
@@ -242,6 +243,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         bar = tqdm(loader, total=len(batches), initial=progress["step_in_epoch"],
                    desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch")
         for x, y in bar:
+            x = x.contiguous(memory_format=torch.channels_last)
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
                 outputs = model(x)
             losses = map_losses(tuple(o.float() for o in outputs), y)

@@ -8,8 +8,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 SEED=${SEED:-2026}
-STEPS_GGCNN2=${STEPS_GGCNN2:-800}
-STEPS_GRCONVNET=${STEPS_GRCONVNET:-400}
+STEPS_GGCNN2=${STEPS_GGCNN2:-600}
+STEPS_GRCONVNET=${STEPS_GRCONVNET:-300}
 TRIALS=${TRIALS:-50}
 DATA=data/synth
 OBJECT_TEST=data/synth_test_objects

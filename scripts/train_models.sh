@@ -8,8 +8,8 @@ cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 IMAGES=${IMAGES:-3000}
 SEED=${SEED:-2026}
-STEPS_RGBD=${STEPS_RGBD:-3000}
-STEPS_FT=${STEPS_FT:-500}
+STEPS_RGBD=${STEPS_RGBD:-2000}
+STEPS_FT=${STEPS_FT:-400}
 TEST_IMAGES=${TEST_IMAGES:-200}
 DATA=data/synth
 OBJECT_TEST=data/synth_test_objects
