@@ -22,8 +22,18 @@ from service.settings import Settings
 
 log = logging.getLogger("service.registry")
 
-# Default model per channel set sent: more channels first (the paper's RGB-D network beats depth-only).
+# Modes that can serve each channel set sent; on equal (or unrecorded) accuracy, more channels first.
 PREFERENCE = {True: ("rgbd", "grey_depth", "depth"), False: ("depth",)}
+
+
+def held_out_accuracy(manifest: Manifest) -> float:
+    """Top-1 on unseen objects as the manifest records it (image-wise if that is all there is); -1 if neither."""
+    evaluation = manifest.evaluation or {}
+    for split in ("object_wise", "image_wise"):
+        value = (evaluation.get(split) or {}).get("top1_accuracy")
+        if isinstance(value, int | float):
+            return float(value)
+    return -1.0
 
 
 @dataclass
@@ -129,11 +139,9 @@ class Registry:
         return min(fitting, key=lambda m: m.manifest.training.get("variant") is not None, default=None)
 
     def default_for(self, has_rgb: bool) -> LoadedModel | None:
-        for mode in PREFERENCE[has_rgb]:
-            model = self.by_mode(mode)
-            if model is not None:
-                return model
-        return None
+        """The best model for the channels sent: highest held-out accuracy among the modes they can feed."""
+        fitting = [m for m in map(self.by_mode, PREFERENCE[has_rgb]) if m is not None]
+        return max(fitting, key=lambda m: held_out_accuracy(m.manifest), default=None)
 
     def choose(self, mode: str | None, has_rgb: bool, name: str | None = None) -> LoadedModel:
         """The model a request asked for, or the best one for the channels it sent (422 when none fits)."""

@@ -1,6 +1,8 @@
 """Which loaded model answers a request that names only a mode."""
 import json
 
+import pytest
+
 from service.registry import Registry
 from service.settings import Settings
 from tests.tiny_models import build_model
@@ -15,3 +17,21 @@ def test_a_mode_picks_the_float32_original_before_its_variants(tmp_path):
     assert registry.by_mode("rgbd").manifest.name == "b_rgbd"
     assert registry.choose(None, True).manifest.name == "b_rgbd"
     assert registry.choose(None, True, "a_rgbd_int8").manifest.name == "a_rgbd_int8"
+
+
+def _set_evaluation(directory, name, object_wise):
+    path = directory / f"{name}.json"
+    evaluation = {"object_wise": {"top1_accuracy": object_wise}} if object_wise is not None else {}
+    path.write_text(json.dumps({**json.loads(path.read_text()), "evaluation": evaluation}))
+
+
+@pytest.mark.parametrize(("rgbd", "depth", "default"), [
+    (0.66, 0.735, "depth"), (0.70, 0.60, "rgbd"), (0.70, 0.70, "rgbd"), (None, None, "rgbd"), (None, 0.5, "depth"),
+])
+def test_the_default_for_rgb_and_depth_is_the_most_accurate_model_they_can_feed(tmp_path, rgbd, depth, default):
+    for mode, accuracy in (("rgbd", rgbd), ("depth", depth)):
+        build_model(tmp_path, mode, mode)
+        _set_evaluation(tmp_path, mode, accuracy)
+    registry = Registry.load(tmp_path, Settings(model_dir=tmp_path))
+    assert registry.default_for(True).manifest.name == default
+    assert registry.default_for(False).manifest.name == "depth"
