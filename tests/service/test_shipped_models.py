@@ -10,6 +10,7 @@ from fastapi.testclient import TestClient
 
 from service.app import create_app
 from service.manifest import Manifest
+from service.registry import held_out_accuracy
 from service.settings import DEFAULT_MODEL_DIR, Settings
 
 MANIFESTS = sorted(DEFAULT_MODEL_DIR.glob("*.json"))
@@ -73,7 +74,9 @@ def test_default_model_follows_the_channels_sent(client):
     depth, rgb, K, T = box_scene()
     d = {"data": b64png((depth * 1000).astype(np.uint16)), "encoding": "png", "depth_scale": 0.001}
     with_rgb = {"depth": d, "rgb": {"data": b64png(rgb[:, :, ::-1]), "encoding": "png"}, "intrinsics": K}
-    assert client.post("/grasp", json=with_rgb).json()["model"]["name"] == "ugnet_rgbd"  # fp32, not a variant
+    shipped = {mode: Manifest.load(DEFAULT_MODEL_DIR / f"ugnet_{mode}.json") for mode in ("rgbd", "grey_depth", "depth")}
+    best = max(shipped.values(), key=held_out_accuracy)  # the manifests' object-wise figures decide, not a variant
+    assert client.post("/grasp", json=with_rgb).json()["model"]["name"] == best.name
     assert client.post("/grasp", json={"depth": d, "intrinsics": K}).json()["model"]["mode"] == "depth"
 
 
