@@ -74,8 +74,8 @@ def test_default_model_follows_the_channels_sent(client):
     depth, rgb, K, T = box_scene()
     d = {"data": b64png((depth * 1000).astype(np.uint16)), "encoding": "png", "depth_scale": 0.001}
     with_rgb = {"depth": d, "rgb": {"data": b64png(rgb[:, :, ::-1]), "encoding": "png"}, "intrinsics": K}
-    shipped = {mode: Manifest.load(DEFAULT_MODEL_DIR / f"ugnet_{mode}.json") for mode in ("rgbd", "grey_depth", "depth")}
-    best = max(shipped.values(), key=held_out_accuracy)  # the manifests' object-wise figures decide, not a variant
+    shipped = [Manifest.load(DEFAULT_MODEL_DIR / f"ugnet_{mode}.json") for mode in ("rgbd", "grey_depth", "depth")]
+    best = max(shipped, key=held_out_accuracy)  # the manifests' object-wise figures decide, not a variant
     assert client.post("/grasp", json=with_rgb).json()["model"]["name"] == best.name
     assert client.post("/grasp", json={"depth": d, "intrinsics": K}).json()["model"]["mode"] == "depth"
 
