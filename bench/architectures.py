@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
 import onnxruntime as ort
 
 from bench.context import BenchContext
@@ -19,7 +18,6 @@ from bench.ladder import pipeline_call, session_call
 from bench.load import Call, LoadResult, closed_loop
 from bench.model_source import ModelFiles, find_model, random_model, serving_folder
 from bench.report import PressureWindow, latency_summary, table, write_result
-from service.preprocess import choose_crop, preprocess
 from service.registry import session_options
 
 ARCHS = ("ugnet_v2", "ggcnn2", "grconvnet")
@@ -50,15 +48,6 @@ def find_arch(folders: list[Path], scratch: Path, mode: str, arch: str) -> Model
     return random_model(scratch, mode, arch)
 
 
-def model_inputs(ctx: BenchContext, model: ModelFiles) -> list[np.ndarray]:
-    m = model.manifest
-    out = []
-    for f in ctx.frames:
-        crop = choose_crop(f.depth_m.shape[0], f.depth_m.shape[1], m.preprocess)
-        out.append(preprocess(f.depth_m, f.rgb, m.mode, m.preprocess, crop)[None])
-    return out
-
-
 def describe(model: ModelFiles) -> dict:
     from model_export.network import build_network
     from model_export.params import count_macs
@@ -82,7 +71,7 @@ def run(ctx: BenchContext) -> dict:
     calls: list[tuple[str, int, Call]] = []
     closers = []
     for i, model in enumerate(models):
-        calls.append(("raw", i, session_call(model, model_inputs(ctx, model), options)))
+        calls.append(("raw", i, session_call(model, ctx.inputs_for(model), options)))
         pipe, close = pipeline_call(ctx, serving_folder(model, ctx.scratch), bodies)
         calls.append(("pipeline", i, pipe))
         closers.append(close)

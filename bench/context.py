@@ -52,8 +52,12 @@ class BenchContext:
 
     @cached_property
     def inputs(self) -> list[np.ndarray]:
-        """[1, C, S, S] model inputs of the frames, made by the serving preprocessing."""
-        m = self.model.manifest
+        """[1, C, S, S] inputs of the frames for the measured model."""
+        return self.inputs_for(self.model)
+
+    def inputs_for(self, model: ModelFiles) -> list[np.ndarray]:
+        """[1, C, S, S] inputs of the frames for any model, made by the serving preprocessing."""
+        m = model.manifest
         out = []
         for f in self.frames:
             crop = choose_crop(f.depth_m.shape[0], f.depth_m.shape[1], m.preprocess)
