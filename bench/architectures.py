@@ -14,6 +14,7 @@ from pathlib import Path
 import onnxruntime as ort
 
 from bench.context import BenchContext
+from bench.flops import model_macs
 from bench.ladder import pipeline_call, session_call
 from bench.load import Call, LoadResult, closed_loop
 from bench.model_source import ModelFiles, find_model, random_model, serving_folder
@@ -49,14 +50,10 @@ def find_arch(folders: list[Path], scratch: Path, mode: str, arch: str) -> Model
 
 
 def describe(model: ModelFiles) -> dict:
-    from model_export.network import build_network
-    from model_export.params import count_macs
-
     m = model.manifest
     evaluation = m.evaluation or {}
     return {"arch": m.arch, **model.describe(), "parameters": m.parameters,
-            "gmac_per_frame": round(count_macs(build_network(m.arch, m.n_channels), m.n_channels, m.input_size) / 1e9,
-                                    3),
+            "gmac_per_frame": round(model_macs(model) / 1e9, 3),
             "onnx_mb": round(model.onnx_path.stat().st_size / 1e6, 2),
             "top1_image_wise": evaluation.get("image_wise", {}).get("top1_accuracy"),
             "top1_object_wise": evaluation.get("object_wise", {}).get("top1_accuracy")}
