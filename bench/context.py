@@ -65,7 +65,7 @@ class BenchContext:
         return out
 
     def variant(self, name: str) -> ModelFiles:
-        return resolve_variant(self.model, self.models_dir, self.scratch, name, [x[0] for x in self.inputs])
+        return resolve_variant(self.model, self.scratch, name, [x[0] for x in self.inputs])
 
     def settings(self, **overrides: object) -> Settings:
         """The service's settings as a server started by this run would read them."""

@@ -1,10 +1,10 @@
-"""Which model a benchmark measures: the shipped one in `--models DIR`, or a stand-in of the same cost.
+"""Which model a benchmark measures: the trained one in `--models DIR`, or a stand-in of the same cost.
 
 Benchmarks measure the rgbd UG-Net V2 of `--models` (default service/models). Where that folder holds no trained
 model yet, a randomly initialised UG-Net V2 is exported with `model_export.export` into a scratch folder: the
 same graph and the same arithmetic, so its timings are the trained model's (only accuracy differs, and no
 benchmark here measures accuracy). Results record which source was used. int8 / fp16 variants come from the
-folder when shipped there, else are made from the measured model by `model_export.quantize`.
+folder when found there, else are made from the measured model by `model_export.quantize`.
 """
 from __future__ import annotations
 
@@ -21,7 +21,8 @@ from service.manifest import Manifest, ManifestError
 class ModelFiles:
     manifest_path: Path
     manifest: Manifest
-    source: str  # "shipped" or "random-init stand-in" or "made here from ..."
+    source: str  # "trained, in DIR/" or "random-init stand-in" or "made here from ..."
+    folder: Path | None = None  # where a trained model was found; its variants are looked for there
 
     @property
     def onnx_path(self) -> Path:
@@ -46,7 +47,7 @@ def find_model(models_dir: Path, mode: str = "rgbd", variant: str | None = None,
         except ManifestError:
             continue
         if manifest.mode == mode and manifest.arch == arch and manifest.training.get("variant") == variant:
-            return ModelFiles(path, manifest, "shipped")
+            return ModelFiles(path, manifest, f"trained, in {models_dir.name}/", models_dir)
     return None
 
 
@@ -87,13 +88,13 @@ def resolve_model(models_dir: Path, scratch: Path, mode: str = "rgbd") -> ModelF
     return random_model(scratch, mode)
 
 
-def resolve_variant(model: ModelFiles, models_dir: Path, scratch: Path, variant: str,
+def resolve_variant(model: ModelFiles, scratch: Path, variant: str,
                     calibration: list[np.ndarray]) -> ModelFiles:
-    """A shipped variant of the same mode, or one made here from `model` (int8 calibrated on `calibration`)."""
+    """A variant of the same mode beside `model`, or one made here from it (int8 calibrated on `calibration`)."""
     from model_export.quantize import make_variant
 
-    if model.source == "shipped":
-        found = find_model(models_dir, model.manifest.mode, variant)
+    if model.folder is not None:
+        found = find_model(model.folder, model.manifest.mode, variant)
         if found is not None:
             return found
     path = scratch / f"{model.onnx_path.stem}_{variant}.json"

@@ -213,7 +213,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         nonlocal best
         mean = np.mean(epoch_losses, axis=0) if epoch_losses else np.full(len(OUTPUT_NAMES), np.nan)
         entry = {"epoch": round(progress["epoch"] + progress["step_in_epoch"] / n_batches, 4),
-                 "complete": progress["step_in_epoch"] == 0, "global_step": progress["global_step"],
+                 "complete": progress["step_in_epoch"] in (0, n_batches), "global_step": progress["global_step"],
                  "train_loss": float(mean.sum()),
                  "train_losses": dict(zip(OUTPUT_NAMES, mean.tolist(), strict=True)),
                  **validate(model, val_samples, cfg.mode, pre, post, cfg.batch_size),
@@ -267,7 +267,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         bar.close()
         if not stopped:
             progress.update(epoch=epoch + 1, step_in_epoch=0)
-        record(epoch_losses, started, len(batches))
+        if not history or history[-1]["global_step"] != progress["global_step"]:  # not validated at this step yet
+            record(epoch_losses, started, len(batches))
         checkpoint(last_path)
         if cfg.max_steps is not None and progress["global_step"] >= cfg.max_steps:
             break

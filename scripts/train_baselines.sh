@@ -3,14 +3,15 @@
 # evaluated image-wise and object-wise by the same code, exported with manifests to runs/baselines/ARCH/, and run
 # through the same closed-loop trials, served by the same service. Run scripts/train_models.sh first (its data,
 # split and object-wise test set). Seeded and resumable like it.
-# Knobs (environment): STEPS_GGCNN2, STEPS_GRCONVNET, TRIALS (per height), SEED.
+# Knobs (environment): ARCHS (which baselines, in order), STEPS_GGCNN2, STEPS_GRCONVNET, TRIALS (per height), SEED.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 SEED=${SEED:-2026}
-STEPS_GGCNN2=${STEPS_GGCNN2:-600}
-STEPS_GRCONVNET=${STEPS_GRCONVNET:-300}
+STEPS_GGCNN2=${STEPS_GGCNN2:-2000}
+STEPS_GRCONVNET=${STEPS_GRCONVNET:-2000}
 TRIALS=${TRIALS:-30}
+ARCHS=${ARCHS:-ggcnn2 grconvnet}
 DATA=data/synth
 OBJECT_TEST=data/synth_test_objects
 TRAIN=(--data "$DATA" --mode rgbd --split runs/ugnet_rgbd/split.json --seed "$SEED" --epochs 30 --batch-size 4
@@ -30,5 +31,10 @@ baseline() {  # ARCH STEPS [train flags...]
     --mode rgbd --robot panda --seed 0 --out "runs/trials_$arch" --snapshots
 }
 
-baseline ggcnn2 "$STEPS_GGCNN2"
-baseline grconvnet "$STEPS_GRCONVNET" --input-size 224  # GR-ConvNet's own input size; 20 GMAC a frame at 304
+for arch in $ARCHS; do
+  case $arch in
+    ggcnn2) baseline ggcnn2 "$STEPS_GGCNN2" ;;
+    grconvnet) baseline grconvnet "$STEPS_GRCONVNET" --input-size 224 ;;  # its own input size; 20 GMAC a frame at 304
+    *) echo "unknown baseline: $arch" >&2; exit 2 ;;
+  esac
+done

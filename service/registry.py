@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import threading
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -140,8 +141,16 @@ class Registry:
 
     def default_for(self, has_rgb: bool) -> LoadedModel | None:
         """The best model for the channels sent: highest held-out accuracy among the modes they can feed."""
-        fitting = [m for m in map(self.by_mode, PREFERENCE[has_rgb]) if m is not None]
-        return max(fitting, key=lambda m: held_out_accuracy(m.manifest), default=None)
+        return self._defaults[has_rgb]
+
+    @cached_property
+    def _defaults(self) -> dict[bool, LoadedModel | None]:
+        """Ranked once: the loaded models never change during a registry's life."""
+        ranked = {}
+        for has_rgb, modes in PREFERENCE.items():
+            fitting = [m for m in map(self.by_mode, modes) if m is not None]
+            ranked[has_rgb] = max(fitting, key=lambda m: held_out_accuracy(m.manifest), default=None)
+        return ranked
 
     def choose(self, mode: str | None, has_rgb: bool, name: str | None = None) -> LoadedModel:
         """The model a request asked for, or the best one for the channels it sent (422 when none fits)."""

@@ -24,7 +24,7 @@ def test_stages_splits_the_request_and_profiles_the_event_loop(model_dir: Path, 
                                             "geometry", "serialise")) == pytest.approx(1.0, abs=0.01)
     assert result["http"]["json"]["client"]["n"] >= 10
     assert result["event_loop_profile"]["top_by_tottime"]
-    assert result["model"]["source"] == "shipped"
+    assert result["model"]["source"] == f"trained, in {model_dir.name}/"
 
 
 def test_ladder_measures_every_rung_and_the_goal_ratios(model_dir: Path, tmp_path: Path) -> None:
@@ -54,7 +54,7 @@ def test_architectures_times_every_architecture_on_the_same_frames(model_dir: Pa
                        "ggcnn2")  # GR-ConvNet (20 GMAC) takes the same path, at several times the cost
     rows = {r["arch"]: r for r in result["rows"]}
     assert set(rows) == {"ugnet_v2", "ggcnn2"}
-    assert rows["ugnet_v2"]["source"] == "shipped" and rows["ggcnn2"]["source"] == "random-init stand-in"
+    assert rows["ugnet_v2"]["source"].startswith("trained") and rows["ggcnn2"]["source"] == "random-init stand-in"
     assert rows["ggcnn2"]["parameters"] == 72_484
     for row in rows.values():
         assert row["raw_p50_ms"] > 0 and row["pipeline_p50_ms"] > 0 and row["gmac_per_frame"] > 0

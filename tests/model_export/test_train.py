@@ -101,3 +101,14 @@ def test_rerunning_a_run_that_reached_max_steps_changes_nothing(tmp_path, writer
     after = load_checkpoint(tmp_path / "run" / "last.pt")
     assert after["progress"] == before["progress"] == {"epoch": 0, "step_in_epoch": 2, "global_step": 2}
     assert all(torch.equal(before["model"][k], after["model"][k]) for k in before["model"])
+
+
+@pytest.mark.parametrize(("max_steps", "complete"), [(2, False), (None, True)])
+def test_a_validation_step_at_the_stop_or_epoch_end_is_recorded_once(tmp_path, writers, max_steps, complete):
+    data = tmp_path / "data"
+    writers.write_cornell(data, 8)  # 6 training images at batch 2: 3 steps an epoch
+    steps = max_steps or 3
+    train(TrainConfig(data=str(data), mode="depth", out=str(tmp_path / "run"), epochs=1, batch_size=2,
+                      input_size=32, seed=4, max_steps=max_steps, val_every=steps))
+    history = json.loads((tmp_path / "run" / "metrics.json").read_text())["history"]
+    assert [(h["global_step"], h["complete"]) for h in history] == [(steps, complete)]
