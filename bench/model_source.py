@@ -34,6 +34,14 @@ class ModelFiles:
                 "sha256": m.sha256[:12], "onnx_bytes": self.onnx_path.stat().st_size, "source": self.source}
 
 
+def shown(folder: Path) -> str:
+    """A folder as a reader can find it: relative to the working directory when inside it, else by name."""
+    try:
+        return folder.resolve().relative_to(Path.cwd()).as_posix()
+    except ValueError:
+        return folder.name
+
+
 def find_model(models_dir: Path, mode: str = "rgbd", variant: str | None = None,
                arch: str = "ugnet_v2") -> ModelFiles | None:
     """The first model of that architecture, mode and variant (None = the float32 original) whose checksum
@@ -47,7 +55,7 @@ def find_model(models_dir: Path, mode: str = "rgbd", variant: str | None = None,
         except ManifestError:
             continue
         if manifest.mode == mode and manifest.arch == arch and manifest.training.get("variant") == variant:
-            return ModelFiles(path, manifest, f"trained, in {models_dir.name}/", models_dir)
+            return ModelFiles(path, manifest, f"trained, in {shown(models_dir)}/", models_dir)
     return None
 
 
