@@ -2,7 +2,7 @@
 # Table II baselines: GG-CNN2 and GR-ConvNet (RGB-D) trained on the same synthetic set and split as UG-Net V2,
 # evaluated image-wise and object-wise by the same code, exported with manifests to runs/baselines/ARCH/, and run
 # through the same closed-loop trials, served by the same service. Run scripts/train_models.sh first (its data,
-# split and object-wise test set). Seeded and resumable like it.
+# split and object-wise test set). Seeded and resumable like it; about an hour on 2 CPU cores.
 # Knobs (environment): ARCHS (which baselines, in order), STEPS_GGCNN2, STEPS_GRCONVNET, TRIALS (per height), SEED.
 set -euo pipefail
 cd "$(dirname "$0")/.."
