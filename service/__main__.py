@@ -20,7 +20,8 @@ from service.settings import Settings
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m service",
-        description="Serve POST /grasp (and /v1/grasp, /v1/models, /v2 Open Inference Protocol, /metrics). "
+        description="Serve POST /grasp (and /v1/grasp, /v1/models, /v2 Open Inference Protocol, /metrics) and a page "
+        "to see grasps at /ui. "
         "Settings come from GRASP_* environment variables, e.g. GRASP_INTRA_OP_THREADS=2, "
         "GRASP_MAX_IN_FLIGHT=8, GRASP_API_KEY=secret, GRASP_LOG_LEVEL=debug.",
     )

@@ -22,10 +22,10 @@ from fastapi.responses import JSONResponse, Response
 from prometheus_client import CONTENT_TYPE_LATEST
 from starlette.routing import Match
 
-from service import kserve
+from service import kserve, viewer
 from service.access_log import AccessLog
 from service.errors import ApiError, install_error_handlers
-from service.limits import ApiKey, BodyLimit, ConcurrencyLimit
+from service.limits import OPEN_PATHS, ApiKey, BodyLimit, ConcurrencyLimit
 from service.metrics import Metrics
 from service.pipeline import GraspPipeline
 from service.registry import Registry
@@ -148,6 +148,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     install_error_handlers(app, lambda reason: metrics.rejections.labels(reason).inc())
     add_routes(app, settings, metrics)
     app.include_router(kserve.router)
+    app.include_router(viewer.router())
     add_openapi(app)
     reject = metrics.rejections.labels
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes, on_reject=lambda r: reject(r).inc(),
@@ -157,7 +158,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         on_reject=lambda r: reject(r).inc(),
     )
     if settings.api_key is not None:
-        app.add_middleware(ApiKey, key=settings.api_key.get_secret_value(), on_reject=lambda r: reject(r).inc())
+        app.add_middleware(ApiKey, key=settings.api_key.get_secret_value(), on_reject=lambda r: reject(r).inc(),
+                           open_paths=OPEN_PATHS | viewer.PUBLIC_PATHS)
     app.add_middleware(AccessLog, metrics=metrics, route_label=route_label(app))
     return app
 

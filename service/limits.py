@@ -5,7 +5,8 @@
   deadline (408), so slow uploads cannot hold in-flight slots and starve real requests.
 - ConcurrencyLimit sheds load past `max_in_flight` requests on inference routes with 503 + Retry-After, so a
   burst queues a bounded amount of work instead of growing latency for everyone.
-- ApiKey compares the key in constant time (401 when configured and missing or wrong).
+- ApiKey compares the key in constant time (401 when configured and missing or wrong); probes and the static viewer
+  page (`open_paths`) stay open.
 Rejections are reported through a callback (metrics), never by printing.
 """
 
@@ -105,8 +106,10 @@ class ConcurrencyLimit:
 
 
 class ApiKey:
-    def __init__(self, app: ASGIApp, key: str, on_reject: Callable[[str], None]) -> None:
-        self.app, self.key, self.on_reject = app, key.encode(), on_reject
+    def __init__(
+        self, app: ASGIApp, key: str, on_reject: Callable[[str], None], open_paths: frozenset[str] = OPEN_PATHS
+    ) -> None:
+        self.app, self.key, self.on_reject, self.open_paths = app, key.encode(), on_reject, open_paths
 
     def _presented(self, scope: Scope) -> bytes:
         key = header(scope, b"x-api-key")
@@ -116,7 +119,7 @@ class ApiKey:
         return auth[7:] if auth[:7].lower() == b"bearer " else b""
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or scope["path"] in OPEN_PATHS:
+        if scope["type"] != "http" or scope["path"] in self.open_paths:
             await self.app(scope, receive, send)
             return
         if not hmac.compare_digest(self._presented(scope), self.key):
