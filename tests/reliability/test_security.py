@@ -42,7 +42,7 @@ def test_api_key_is_compared_in_constant_time():
     assert not compares, [ast.unparse(n) for n in compares]  # no == on the secret anywhere
 
 
-def test_api_key_guards_every_route_but_health(model_dir, kit, scene):
+def test_api_key_guards_every_route_but_health_and_the_viewer_page(model_dir, kit, scene):
     depth, rgb, K, T = scene
     body = kit.json_body(depth, rgb, K, T)
     key = "k3y-" + "x" * 40
@@ -63,7 +63,7 @@ def test_api_key_guards_every_route_but_health(model_dir, kit, scene):
         assert http.post("/grasp", json=body, headers={"x-api-key": key}).status_code == 200
         assert http.post("/grasp", json=body, headers={"authorization": f"Bearer {key}"}).status_code == 200
         assert http.get("/v1/models", headers={"x-api-key": key}).status_code == 200
-        for path in ("/healthz", "/readyz", "/metrics", "/v2/health/live", "/v2/health/ready"):
+        for path in ("/healthz", "/readyz", "/metrics", "/v2/health/live", "/v2/health/ready", "/ui"):
             assert http.get(path).status_code == 200, path
         server.terminate(timeout_s=20)
         assert key not in server.log_text()
