@@ -287,11 +287,13 @@ function fillTiming(timing) {
   const table = $("timing");
   table.replaceChildren();
   table.createCaption().textContent = "timing per stage, ms";
-  const body = table.createTBody();
+  const stages = table.createTHead().insertRow();
+  const values = table.createTBody().insertRow();
   for (const [stage, ms] of Object.entries(timing)) {
-    const row = body.insertRow();
-    cell(row, stage);
-    cell(row, ms.toFixed(1), stage);
+    const th = document.createElement("th");
+    th.textContent = stage;
+    stages.append(th);
+    cell(values, ms.toFixed(1), stage);
   }
   table.hidden = false;
 }
