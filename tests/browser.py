@@ -62,14 +62,17 @@ def answered(page: WebDriver, timeout_s: float = 60.0) -> None:
 
 
 def screenshot(out: Path) -> None:
-    """The page with the sample frame answered by the shipped models, as a PNG."""
+    """The whole page with the sample frame answered by the shipped models, as a PNG."""
     from bench.server import CHECK_ENV, ServiceProcess
     from service.settings import DEFAULT_MODEL_DIR
 
-    with ServiceProcess(DEFAULT_MODEL_DIR, env=CHECK_ENV) as server, chromium(window=(1400, 1100)) as page:
+    with ServiceProcess(DEFAULT_MODEL_DIR, env=CHECK_ENV) as server, chromium() as page:
         page.get(server.url + "/ui")
         page.find_element(By.ID, "sample").click()
         answered(page)
+        height = page.execute_script(
+            "return document.documentElement.scrollHeight + window.outerHeight - window.innerHeight")
+        page.set_window_size(page.get_window_size()["width"], height)
         page.save_screenshot(str(out))
 
 
