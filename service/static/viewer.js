@@ -144,6 +144,7 @@ function authHeaders() {
 
 async function submit(event) {
   event.preventDefault();
+  clearAnswer();
   const depth = $("depth").files[0];
   if (!depth) return showProblem("choose a depth image first (or try the sample)");
   const form = new FormData();
@@ -170,6 +171,11 @@ async function submit(event) {
 
 // ---- the answer
 
+// A new request hides the last answer, so a refusal is never shown beside the grasps of another frame.
+function clearAnswer() {
+  for (const id of ["error", "picture", "grasps", "timing"]) $(id).hidden = true;
+}
+
 function showProblem(message) {
   $("status").textContent = "Not sent.";
   $("error-message").textContent = message;
@@ -193,7 +199,6 @@ function showRefusal(status, text) {
 }
 
 async function render(result) {
-  $("error").hidden = true;
   $("overlay").src = "data:image/png;base64," + result.overlay;
   await $("overlay").decode();
   await drawQ(result.maps);

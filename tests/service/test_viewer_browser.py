@@ -166,6 +166,19 @@ def test_a_file_the_service_refuses_shows_its_error(live, chromium, tmp_path):
     assert json.loads(by_id(page, "error-body").text) == refused.json()
 
 
+def test_a_refusal_is_never_shown_beside_the_last_answer(live, chromium, tmp_path):
+    path = tmp_path / "depth.png"
+    path.write_bytes(b"this is not an image")
+    page = open_page(chromium, live)
+    by_id(page, "sample").click()
+    browser.answered(page)
+    assert by_id(page, "grasps").is_displayed()
+    by_id(page, "depth").send_keys(str(path))
+    by_id(page, "submit").click()
+    WebDriverWait(page, 30).until(lambda p: by_id(p, "error").is_displayed())
+    assert not by_id(page, "grasps").is_displayed() and not by_id(page, "picture").is_displayed()
+
+
 def test_page_loads_under_100_kB_and_requests_only_this_service(live, chromium):
     page = open_page(chromium, live)
     loaded = page.execute_script(
