@@ -34,6 +34,8 @@ HEADERS = {
 
 
 def serve(path: Path, media_type: str) -> Callable[[], FileResponse]:
+    """One route per listed file: no part of a URL ever reaches the file system."""
+
     async def file() -> FileResponse:
         return FileResponse(path, media_type=media_type, headers=HEADERS)
 
