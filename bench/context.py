@@ -60,7 +60,8 @@ class BenchContext:
         m = model.manifest
         out = []
         for f in self.frames:
-            crop = choose_crop(f.depth_m.shape[0], f.depth_m.shape[1], m.preprocess)
+            focal = (f.intrinsics["fx"] + f.intrinsics["fy"]) / 2
+            crop = choose_crop(f.depth_m, m.preprocess, focal)
             out.append(preprocess(f.depth_m, f.rgb, m.mode, m.preprocess, crop)[None])
         return out
 

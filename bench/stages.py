@@ -28,9 +28,8 @@ from bench.model_source import serving_folder
 from bench.report import PressureWindow, latency_summary, table, write_result
 from bench.server import ServiceProcess
 from service.body import parse_body
-from service.pipeline import decode_frame, grasp_json, model_input, to_frame_pixels
-from service.postprocess import decode_grasps
-from service.preprocess import crop_resize, inpaint_depth, normalise_depth, resample_depth
+from service.pipeline import decode_frame, frame_grasps, grasp_json, model_input
+from service.preprocess import crop_resize, inpaint_depth, normalise_depth, relief, resample_depth
 from service.registry import Registry
 
 STAGES = ("parse", "decode", "preprocess", "inference", "postprocess", "geometry", "serialise")
@@ -58,10 +57,7 @@ def time_request(registry: Registry, body: bytes, content_type: bytes, side: Thr
     lap("preprocess")
     out = model.infer(x[None])
     lap("inference")
-    post = model.manifest.postprocess
-    found = decode_grasps(out["q"][0, 0], out["cos2"][0, 0], out["sin2"][0, 0], out["width"][0, 0], post,
-                          top_k=req.options.top_k, min_quality=req.options.min_quality)
-    pixel = [to_frame_pixels(g, crop) for g in found]
+    pixel = frame_grasps(out, model, crop, req.options.top_k, req.options.min_quality)
     lap("postprocess")
     grasps = [grasp_json(g, frame, window_px) for g in pixel]
     lap("geometry")
@@ -77,7 +73,7 @@ def time_request(registry: Registry, body: bytes, content_type: bytes, side: Thr
     filled = inpaint_depth(small, cfg.inpaint_radius_px)
     ms["depth_inpaint"] = (time.perf_counter() - t) * 1000.0
     t = time.perf_counter()
-    normalise_depth(filled, cfg)
+    relief(filled, crop.z_ref, cfg) if cfg.kind == "metric" else normalise_depth(filled, cfg)
     ms["depth_normalise"] = (time.perf_counter() - t) * 1000.0
     t = time.perf_counter()
     if frame.rgb is not None:

@@ -28,7 +28,8 @@ def cmd_train(args: argparse.Namespace) -> None:
         arch=args.arch, seed=args.seed, split=args.split, split_kind=args.split_kind, layout=args.layout,
         resume=args.resume, max_steps=args.max_steps, val_every=args.val_every,
         checkpoint_every=args.checkpoint_every, threads=args.threads, workers=args.workers,
-        augment=not args.no_augment, input_size=args.input_size, crop_fraction=args.crop_fraction,
+        augment=not args.no_augment, input_size=args.input_size, preprocess=args.preprocess,
+        crop_fraction=args.crop_fraction, field_of_view_m=args.field_of_view, unlabelled_weight=args.unlabelled_weight,
         bf16=args.bf16, init_from=args.init_from, lr_schedule=args.lr_schedule,
     )
     best = train(cfg)
@@ -118,8 +119,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=0, help="data-loading worker processes")
     p.add_argument("--no-augment", action="store_true", help="train without rotation/zoom/shift augmentation")
     p.add_argument("--input-size", type=int, default=304, help="network input side, divisible by 16 (paper: 304)")
+    p.add_argument("--preprocess", choices=("metric", "paper"), default="metric",
+                   help="metric (default: a crop of fixed metres at the scene's depth, relief depth, width in "
+                        "metres) or paper (a fixed share of the image, min-max depth, width in model pixels)")
+    p.add_argument("--field-of-view", type=float, default=0.25,
+                   help="metric view: the crop's side in metres at the reference depth (default 0.25)")
     p.add_argument("--crop-fraction", type=float, default=1.0,
-                   help="side of the centred square crop as a fraction of the image's shorter side")
+                   help="paper view: side of the centred square crop as a fraction of the image's shorter side")
+    p.add_argument("--unlabelled-weight", type=float, default=0.1,
+                   help="weight in the Q loss of untested pixels on or near objects (tested and bare-table "
+                        "pixels weigh 1; default 0.1)")
     p.add_argument("--bf16", action="store_true",
                    help="bfloat16 autocast for the forward pass (about 2x faster on CPUs with AMX/AVX-512 BF16)")
     p.add_argument("--init-from", help="start from this checkpoint (any mode: the first convolution is mapped "

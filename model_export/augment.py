@@ -5,6 +5,8 @@ The paper augments by rotating, translating, cropping and scaling the raw data. 
 then a shift), so the same matrix warps the depth, the RGB and the rectangle corners; the shared
 preprocessing then cuts the usual crop out of the warped frame. Zooming in is the random crop.
 Missing depth stays missing (valid-weighted warp), so the shared inpainting still sees the holes.
+Zoom changes pixels per metre, so metric models train with `METRIC` (rotations, flips of the angle by turning,
+shifts; no zoom): their scale comes from real camera heights and focal lengths instead.
 """
 from __future__ import annotations
 
@@ -26,6 +28,9 @@ class AugmentConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+METRIC = AugmentConfig(min_zoom=1.0, max_zoom=1.0)
 
 
 def affine_about(centre: tuple[float, float], angle: float, zoom: float, shift: tuple[float, float]) -> np.ndarray:
@@ -57,6 +62,6 @@ def warp_depth(depth_m: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     return out
 
 
-def warp_image(image: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+def warp_image(image: np.ndarray, matrix: np.ndarray, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
     height, width = image.shape[:2]
-    return cv2.warpAffine(image, matrix, (width, height), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return cv2.warpAffine(image, matrix, (width, height), flags=interpolation, borderMode=cv2.BORDER_REPLICATE)

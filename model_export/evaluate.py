@@ -41,7 +41,7 @@ class Score:
 def score_maps(maps: tuple[np.ndarray, ...], example: Example, post: PostprocessConfig) -> Score:
     """Decode one image's [1, S, S] maps and check its top-1 and top-5 grasps against the positives."""
     q, cos2, sin2, width = (np.asarray(m)[0] for m in maps)
-    grasps = decode_grasps(q, cos2, sin2, width, post, top_k=TOP_K)
+    grasps = decode_grasps(q, cos2, sin2, width, post, top_k=TOP_K, px_per_m=example.px_per_m)
     hits = [grasp_matches(GraspRectangle.from_pixel_grasp(g), example.rectangles) for g in grasps]
     return Score(top1=bool(hits[:1] and hits[0]), top5=any(hits), grasps=grasps)
 
@@ -63,7 +63,8 @@ def evaluate(predict: Predictor, samples: list[GraspSample], mode: str, pre: Pre
                 "top1": score.top1,
                 "top5": score.top5,
                 "grasp": None if best is None else {"u": best.u, "v": best.v, "angle": best.angle,
-                                                    "width_px": best.width_px, "quality": best.quality},
+                                                    "width_px": best.width_px, "width_m": best.width_m,
+                                                    "quality": best.quality},
             })
     n = len(records)
     return {

@@ -1,13 +1,20 @@
-"""Training targets: the four maps the network learns, painted from positive grasp rectangles.
+"""Training targets: the four maps the network learns and the weight of each pixel in the Q loss.
 
-Q = 1 on the middle third of each positive rectangle along its opening (paper, GG-CNN) and 0
-elsewhere; cos 2phi, sin 2phi and width / width_scale_px are painted on the same pixels, width
-clipped to width_scale_px first. The scale is the decoder's own (`PostprocessConfig.width_scale_px`),
-so target and decoder cannot disagree. Rectangles must already be in the maps' pixel space.
+Q = 1 on the middle third of each positive rectangle along its opening (paper, GG-CNN) and an explicit 0 on the
+middle third of each tested failure; cos 2phi, sin 2phi and width are painted on the positive pixels only (their
+losses are taken there alone). The width value is given per rectangle in units of the width map (the chord over
+`width_max_m` for metric models, the opening over `width_scale_px` for paper ones), so target and decoder share
+one scale. Where positives overlap, the first keeps its width: no later label overwrites an earlier one's.
+
+Weighting: a pixel no grasp was tested at is not a certain failure. Tested pixels (positive or negative) weigh 1;
+untested pixels on or near an object (`near`, None = everywhere) weigh `unlabelled_weight`; untested pixels far
+from every object (bare table: nothing to close on) stay certain zeros with weight 1. Rectangles must already be
+in the maps' pixel space.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -17,21 +24,34 @@ from model_export.grasp import GraspRectangle
 SUBPIXEL_BITS = 4  # fillPoly fixed-point precision: corners are placed to 1/16 px
 
 
-def grasp_maps(rectangles: list[GraspRectangle], size: int,
-               width_scale_px: float = 150.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(q, cos2, sin2, width) float32 size x size maps; a later rectangle overwrites an earlier one."""
+@dataclass(frozen=True)
+class Targets:
+    q: np.ndarray
+    cos2: np.ndarray
+    sin2: np.ndarray
+    width: np.ndarray
+    weight: np.ndarray  # per-pixel weight of the Q loss
+
+
+def grasp_maps(positives: list[GraspRectangle], widths: list[float], negatives: list[GraspRectangle], size: int,
+               near: np.ndarray | None = None, unlabelled_weight: float = 1.0) -> Targets:
+    """Float32 size x size target maps; `widths[i]` is positive i's width in units of the width map."""
     q = np.zeros((size, size), np.float32)
-    cos2 = np.zeros_like(q)
-    sin2 = np.zeros_like(q)
-    width = np.zeros_like(q)
-    for rectangle in rectangles:
-        mask = polygon_mask(rectangle.middle_third(), size)
-        angle = rectangle.angle
+    cos2, sin2, width = np.zeros_like(q), np.zeros_like(q), np.zeros_like(q)
+    tested = np.zeros((size, size), bool)
+    for rectangle in negatives:
+        tested |= polygon_mask(rectangle.middle_third(), size)
+    for rectangle, value in zip(positives, widths, strict=True):
+        mask = polygon_mask(rectangle.middle_third(), size) & (q == 0)
         q[mask] = 1.0
-        cos2[mask] = math.cos(2 * angle)
-        sin2[mask] = math.sin(2 * angle)
-        width[mask] = min(rectangle.opening, width_scale_px) / width_scale_px
-    return q, cos2, sin2, width
+        cos2[mask] = math.cos(2 * rectangle.angle)
+        sin2[mask] = math.sin(2 * rectangle.angle)
+        width[mask] = min(max(value, 0.0), 1.0)
+    tested |= q > 0
+    weight = np.ones_like(q)
+    uncertain = ~tested if near is None else (~tested & near)
+    weight[uncertain] = unlabelled_weight
+    return Targets(q, cos2, sin2, width, weight)
 
 
 def polygon_mask(rectangle: GraspRectangle, size: int) -> np.ndarray:

@@ -1,5 +1,8 @@
 """Training loop: MSE on the four maps (lambda = 1 each, paper Eq. 6), Adam, seeded and resumable.
 
+Q's MSE is weighted per pixel (`labels.py`: untested pixels near objects weigh `unlabelled_weight`); the
+cos 2phi, sin 2phi and width errors are taken on positive pixels only, so only tested grasps teach angle and width.
+
 Writes into the run folder: `split.json` (the images used), `last.pt` (every epoch and every
 `checkpoint_every` steps, so long CPU epochs can be resumed mid-way), `best.pt` (best validation
 top-1 accuracy, ties broken by validation loss), `metrics.json` (one record per epoch or stop)
@@ -17,11 +20,10 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from model_export.augment import AugmentConfig
+from model_export.augment import METRIC, AugmentConfig
 from model_export.checkpoint import load_checkpoint, save_checkpoint
 from model_export.datasets import load_dataset
 from model_export.datasets.sample import GraspSample
@@ -57,7 +59,11 @@ class TrainConfig:
     workers: int = 0
     augment: bool = True
     input_size: int = 304
-    crop_fraction: float = 1.0
+    preprocess: str = "metric"  # "metric" (scale-true view, width in metres) or "paper"
+    crop_fraction: float = 1.0  # paper view only
+    field_of_view_m: float = 0.25  # metric view only
+    width_max_m: float = 0.10  # metric view only: the width map is the chord over this
+    unlabelled_weight: float = 0.1
     bf16: bool = False
     init_from: str | None = None
     lr_schedule: str = "constant"  # or "cosine": decays to COSINE_FLOOR x lr over the run's steps
@@ -75,20 +81,30 @@ def learning_rate(cfg: TrainConfig, step: int, total_steps: int) -> float:
 
 
 def map_losses(outputs: tuple[torch.Tensor, ...], targets: torch.Tensor) -> torch.Tensor:
-    """Per-map MSE in the order q, cos2, sin2, width; the training loss is their plain sum."""
-    return torch.stack([F.mse_loss(o, targets[:, i:i + 1]) for i, o in enumerate(outputs)])
+    """Per-map errors in the order q, cos2, sin2, width; the training loss is their plain sum.
+
+    `targets` is [N, 5, S, S]: the four maps, then the Q weight. Q: weighted MSE over all pixels; the others: MSE
+    over positive pixels (Q target 1), 0 for a batch without any.
+    """
+    q, weight = targets[:, 0:1], targets[:, 4:5]
+    positive = (q > 0.5).to(q.dtype)
+    count = positive.sum().clamp(min=1.0)
+    losses = [(weight * (outputs[0] - q) ** 2).sum() / weight.sum().clamp(min=1e-6)]
+    losses += [(positive * (o - targets[:, i:i + 1]) ** 2).sum() / count for i, o in enumerate(outputs[1:], 1)]
+    return torch.stack(losses)
 
 
 def validate(model: torch.nn.Module, samples: list[GraspSample], mode: str, pre: PreprocessConfig,
-             post: PostprocessConfig, batch_size: int) -> dict[str, Any]:
+             post: PostprocessConfig, batch_size: int, unlabelled_weight: float = 1.0) -> dict[str, Any]:
     """Loss and rectangle-metric accuracy on un-augmented images."""
     model.eval()
     losses, top1, top5 = [], 0, 0
     with torch.no_grad():
         for start in range(0, len(samples), batch_size):
-            examples = [make_example(s, mode, pre) for s in samples[start:start + batch_size]]
+            examples = [make_example(s, mode, pre, with_objects=unlabelled_weight != 1.0)
+                        for s in samples[start:start + batch_size]]
             x = torch.from_numpy(np.stack([e.input for e in examples]))
-            y = torch.from_numpy(np.stack([target_maps(e, post.width_scale_px) for e in examples]))
+            y = torch.from_numpy(np.stack([target_maps(e, post, unlabelled_weight) for e in examples]))
             outputs = model(x)
             losses.append(map_losses(outputs, y).numpy() * len(examples))
             for i, example in enumerate(examples):
@@ -100,6 +116,14 @@ def validate(model: torch.nn.Module, samples: list[GraspSample], mode: str, pre:
     per_map = np.sum(losses, axis=0) / n
     return {"val_loss": float(per_map.sum()), "val_losses": dict(zip(OUTPUT_NAMES, per_map.tolist(), strict=True)),
             "val_top1": top1 / n, "val_top5": top5 / n}
+
+
+def view_configs(cfg: TrainConfig) -> tuple[PreprocessConfig, PostprocessConfig]:
+    """The pre/postprocessing a run trains for; recorded in its checkpoints and, on export, its manifest."""
+    if cfg.preprocess == "metric":
+        return (PreprocessConfig(input_size=cfg.input_size, kind="metric", field_of_view_m=cfg.field_of_view_m),
+                PostprocessConfig(width_max_m=cfg.width_max_m))
+    return PreprocessConfig(input_size=cfg.input_size, crop_fraction=cfg.crop_fraction), PostprocessConfig()
 
 
 def dataset_info(data: Path) -> dict[str, Any]:
@@ -169,8 +193,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     if not train_samples or not val_samples:
         raise ValueError(f"split leaves {len(train_samples)} training and {len(val_samples)} validation images")
 
-    pre = PreprocessConfig(input_size=cfg.input_size, crop_fraction=cfg.crop_fraction)
-    post = PostprocessConfig()
+    pre, post = view_configs(cfg)
     torch.manual_seed(cfg.seed)
     model = build_network(cfg.arch, MODES[cfg.mode])
     optimiser = torch.optim.Adam(model.parameters(), lr=cfg.lr)
@@ -187,11 +210,14 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
             raise ValueError(f"{cfg.init_from} is a {source['arch']} network, not {cfg.arch}")
         transfer_weights(model, source["model"], source["mode"], cfg.mode)
 
+    augment = (METRIC if pre.kind == "metric" else AugmentConfig()) if cfg.augment else None
     training_info = {
         "data": str(cfg.data), "dataset": dataset_info(Path(cfg.data)), "images": len(samples),
         "split": {**split.summary(), "file": str(out / "split.json")},
-        "augment": AugmentConfig().to_dict() if cfg.augment else None,
-        "loss": "sum of per-map MSE, lambda = 1", "optimiser": f"Adam lr={cfg.lr} ({cfg.lr_schedule})",
+        "augment": augment.to_dict() if augment else None,
+        "loss": f"sum of per-map MSE, lambda = 1; Q weighted (untested pixels near objects {cfg.unlabelled_weight}), "
+                "angle and width on positive pixels",
+        "preprocess": pre.kind, "optimiser": f"Adam lr={cfg.lr} ({cfg.lr_schedule})",
         "batch_size": cfg.batch_size,
         "precision": "bf16 autocast" if cfg.bf16 else "fp32", "init_from": cfg.init_from,
     }
@@ -216,7 +242,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
                  "complete": progress["step_in_epoch"] in (0, n_batches), "global_step": progress["global_step"],
                  "train_loss": float(mean.sum()),
                  "train_losses": dict(zip(OUTPUT_NAMES, mean.tolist(), strict=True)),
-                 **validate(model, val_samples, cfg.mode, pre, post, cfg.batch_size),
+                 **validate(model, val_samples, cfg.mode, pre, post, cfg.batch_size, cfg.unlabelled_weight),
                  "seconds": round(time.time() - started, 1)}
         history.append(entry)
         if is_better(entry, best):
@@ -227,8 +253,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         plot_curves(history, out / "curves.png")
 
     model = model.to(memory_format=torch.channels_last)  # oneDNN's fast layout on CPU: ~1.5x per step with bf16
-    dataset = GraspDataset(train_samples, cfg.mode, pre, post.width_scale_px,
-                           AugmentConfig() if cfg.augment else None, cfg.seed)
+    dataset = GraspDataset(train_samples, cfg.mode, pre, post, augment, cfg.seed, cfg.unlabelled_weight)
     model.train()
     total_steps = cfg.max_steps or cfg.epochs * math.ceil(len(dataset) / cfg.batch_size)
     stopped = cfg.max_steps is not None and progress["global_step"] >= cfg.max_steps  # a finished run stays finished

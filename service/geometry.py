@@ -4,12 +4,14 @@ Follows the project conventions: pinhole deprojection at a robust (median) depth
 p_base = T_base_camera @ p_cam, approach = optical axis in the base frame, gripper frame z = approach,
 x = closing axis, y = z x x, quaternion (x, y, z, w) by scipy. The closing axis is sign-flipped so that the
 quaternion and the yaw (wrapped to [-pi/2, pi/2)) describe the same grasp.
+
+`metres_per_pixel` is the project's one pixel <-> metre conversion (labels, sampling, oracle and service use it).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -56,6 +58,22 @@ def rigid_transform(matrix: list[list[float]] | np.ndarray) -> np.ndarray:
     return T
 
 
+def metres_per_pixel(angle: float, z: float, fx: float, fy: float) -> float:
+    """Metres spanned by one frame pixel along an image direction (angle from +u towards -v) at depth z.
+
+    A pixel step (cos a, -sin a) deprojects at depth z to (z cos a / fx, -z sin a / fy): exact for fx != fy.
+    """
+    return z * math.hypot(math.cos(angle) / fx, math.sin(angle) / fy)
+
+
+def metres_to_pixels(length_m: float, angle: float, z: float, fx: float, fy: float) -> float:
+    return length_m / metres_per_pixel(angle, z, fx, fy)
+
+
+def pixels_to_metres(length_px: float, angle: float, z: float, fx: float, fy: float) -> float:
+    return length_px * metres_per_pixel(angle, z, fx, fy)
+
+
 def centre_depth(depth_m: np.ndarray, u: float, v: float, window_px: int) -> float | None:
     """Median of valid depth in a window around (u, v), widened up to 4x when the sensor left a hole there."""
     h, w = depth_m.shape
@@ -76,11 +94,11 @@ def closing_axis_camera(angle: float, cam: Pinhole) -> np.ndarray:
 
 
 def to_robot(grasp: PixelGrasp, z: float, cam: Pinhole, T_base_camera: np.ndarray) -> RobotGrasp:
-    """A frame-pixel grasp at depth z (metres) -> position, yaw, width, quaternion and approach in T's frame."""
-    du, dv = 0.5 * grasp.width_px * math.cos(grasp.angle), -0.5 * grasp.width_px * math.sin(grasp.angle)
+    """A frame-pixel grasp at depth z (metres) -> position, yaw, width, quaternion and approach in T's frame.
+
+    The width is the frame-pixel opening deprojected at z; `with_frame_width` gives metric grasps theirs first.
+    """
     p_cam = cam.deproject(grasp.u, grasp.v, z)
-    finger_a = cam.deproject(grasp.u - du, grasp.v - dv, z)
-    finger_b = cam.deproject(grasp.u + du, grasp.v + dv, z)
     R, t = T_base_camera[:3, :3], T_base_camera[:3, 3]
     approach = R @ np.array([0.0, 0.0, 1.0])
     x_axis = R @ closing_axis_camera(grasp.angle, cam)
@@ -94,10 +112,17 @@ def to_robot(grasp: PixelGrasp, z: float, cam: Pinhole, T_base_camera: np.ndarra
         camera=p_cam,
         position=R @ p_cam + t,
         yaw=yaw,
-        width_m=float(np.linalg.norm(finger_b - finger_a)),
+        width_m=pixels_to_metres(grasp.width_px, grasp.angle, z, cam.fx, cam.fy),
         quaternion=quaternion,
         approach=approach,
     )
+
+
+def with_frame_width(grasp: PixelGrasp, z: float, cam: Pinhole) -> PixelGrasp:
+    """A metric model's grasp with `width_px` redone in frame pixels from its `width_m` at the grasp depth z."""
+    if grasp.width_m is None:
+        return grasp
+    return replace(grasp, width_px=metres_to_pixels(grasp.width_m, grasp.angle, z, cam.fx, cam.fy))
 
 
 def validity(

@@ -21,7 +21,7 @@ import numpy as np
 from service.body import GraspInput, parse_body
 from service.decode import decode_depth, decode_rgb
 from service.errors import invalid
-from service.geometry import Pinhole, centre_depth, rigid_transform, to_robot, validity
+from service.geometry import Pinhole, centre_depth, rigid_transform, to_robot, validity, with_frame_width
 from service.metrics import Metrics
 from service.overlay import overlay_png
 from service.postprocess import PixelGrasp, decode_grasps, smooth_maps
@@ -94,9 +94,11 @@ def decode_frame(req: GraspInput, max_pixels: int, side: Executor) -> Frame:
 
 def model_input(frame: Frame, model: LoadedModel) -> tuple[np.ndarray, Crop]:
     cfg = model.manifest.preprocess
-    height, width = frame.depth_m.shape
+    cam = frame.camera
     try:
-        crop = choose_crop(height, width, cfg, frame.request.options.roi)
+        crop = choose_crop(frame.depth_m, cfg, (cam.fx + cam.fy) / 2, frame.request.options.roi)
+    except NoValidDepth as exc:
+        raise invalid(str(exc), "depth", "no_valid_depth") from exc
     except ValueError as exc:
         raise invalid(str(exc), "options.roi", "roi_outside_frame") from exc
     try:
@@ -112,6 +114,15 @@ def to_frame_pixels(g: PixelGrasp, crop: Crop) -> PixelGrasp:
     return replace(g, u=u, v=v, width_px=g.width_px / crop.scale)
 
 
+def frame_grasps(outputs: dict[str, np.ndarray], model: LoadedModel, crop: Crop, top_k: int,
+                 min_quality: float) -> list[PixelGrasp]:
+    """The network's maps -> the best grasps in frame pixels (non-finite ones dropped)."""
+    m = model.manifest
+    found = decode_grasps(outputs["q"][0, 0], outputs["cos2"][0, 0], outputs["sin2"][0, 0], outputs["width"][0, 0],
+                          m.postprocess, top_k=top_k, min_quality=min_quality, px_per_m=m.preprocess.model_px_per_m)
+    return [to_frame_pixels(g, crop) for g in found if np.isfinite([g.u, g.v, g.angle, g.width_px]).all()]
+
+
 def grasp_json(g: PixelGrasp, frame: Frame, window_px: int) -> dict:
     options = frame.request.options
     z = centre_depth(frame.depth_m, g.u, g.v, window_px)
@@ -119,6 +130,7 @@ def grasp_json(g: PixelGrasp, frame: Frame, window_px: int) -> dict:
     if z is None:  # a hole wider than the widened window: answer with the scene's median and flag it
         reason, z = "no_depth", float(np.median(frame.depth_m[valid_depth_mask(frame.depth_m)]))
     T = frame.T_base_camera if frame.T_base_camera is not None else np.eye(4)
+    g = with_frame_width(g, z, frame.camera)
     r = to_robot(g, z, frame.camera, T)
     if reason is None:
         box = (options.workspace.min, options.workspace.max) if options.workspace is not None else None
@@ -142,7 +154,7 @@ def grasp_json(g: PixelGrasp, frame: Frame, window_px: int) -> dict:
 def encode_maps(outputs: dict[str, np.ndarray], model: LoadedModel, crop: Crop, fmt: str) -> dict:
     q, angle, width_px = smooth_maps(
         outputs["q"][0, 0], outputs["cos2"][0, 0], outputs["sin2"][0, 0], outputs["width"][0, 0],
-        model.manifest.postprocess,
+        model.manifest.postprocess, model.manifest.preprocess.model_px_per_m,
     )
     ranges = {"q": (q, 0.0, 1.0), "angle": (angle, -np.pi / 2, np.pi / 2), "width_px": (width_px, 0.0, None)}
     maps: dict = {"format": fmt, "crop": {"x0": crop.x0, "y0": crop.y0, "size": crop.size, "out_size": crop.out_size}}
@@ -181,11 +193,7 @@ class GraspPipeline:
         outputs = model.infer(x[None])
         clock.lap("inference")
         m = model.manifest
-        found = decode_grasps(
-            outputs["q"][0, 0], outputs["cos2"][0, 0], outputs["sin2"][0, 0], outputs["width"][0, 0],
-            m.postprocess, top_k=req.options.top_k, min_quality=req.options.min_quality,
-        )
-        pixel = [to_frame_pixels(g, crop) for g in found if np.isfinite([g.u, g.v, g.angle, g.width_px]).all()]
+        pixel = frame_grasps(outputs, model, crop, req.options.top_k, req.options.min_quality)
         grasps = [grasp_json(g, frame, self.settings.depth_window_px) for g in pixel]
         drawn = list(zip(pixel, (g["valid"] for g in grasps), strict=True))
         if req.options.drop_invalid:

@@ -2,9 +2,11 @@
 
 Q is smoothed with a Gaussian (GG-CNN's post-processing), grasps are local maxima of the smoothed Q, ranked,
 thinned by non-maximum suppression, and decoded: angle = 0.5 * atan2(sin 2phi, cos 2phi) wrapped to
-[-pi/2, pi/2), width_px = width_map * width_scale_px. Coordinates stay in the pixel space of the maps (model
-input pixels); mapping back to the frame is the caller's job (`Crop.model_to_frame`). No FastAPI, onnxruntime
-or torch here.
+[-pi/2, pi/2). The width map means what the manifest says: `width_px / width_scale_px` in model pixels (paper),
+or, when `width_max_m` is set (metric models), the jaw opening at contact in metres over `width_max_m`; a metric
+grasp carries `width_m` and a `width_px` at the reference depth, which the service redoes at the grasp's own depth.
+Coordinates stay in the pixel space of the maps (model input pixels); mapping back to the frame is the caller's
+job (`Crop.model_to_frame`). No FastAPI, onnxruntime or torch here.
 """
 
 from __future__ import annotations
@@ -24,7 +26,8 @@ class PostprocessConfig:
     angle_sigma: float = 2.0
     width_sigma: float = 1.0
     nms_radius_px: int = 10  # in map pixels: two grasps closer than this are one grasp
-    width_scale_px: float = 150.0  # the width map is width_px / 150 (paper)
+    width_scale_px: float = 150.0  # paper models: the width map is width_px / 150
+    width_max_m: float | None = None  # metric models: the width map is the chord in metres / width_max_m
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -43,6 +46,7 @@ class PixelGrasp:
     angle: float
     width_px: float
     quality: float
+    width_m: float | None = None  # metric models only: the predicted jaw opening at contact
 
 
 def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
@@ -57,15 +61,25 @@ def _blur(image: np.ndarray, sigma: float) -> np.ndarray:
 
 
 def smooth_maps(
-    q: np.ndarray, cos2: np.ndarray, sin2: np.ndarray, width: np.ndarray, cfg: PostprocessConfig
+    q: np.ndarray, cos2: np.ndarray, sin2: np.ndarray, width: np.ndarray, cfg: PostprocessConfig,
+    px_per_m: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Smoothed Q, angle map in radians and width map in pixels, from the raw H x W network maps."""
+    """Smoothed Q, angle map in radians and width map in model pixels, from the raw H x W network maps."""
     q_s = _blur(np.asarray(q, dtype=np.float32), cfg.q_sigma)
     c = _blur(np.asarray(cos2, dtype=np.float32), cfg.angle_sigma)
     s = _blur(np.asarray(sin2, dtype=np.float32), cfg.angle_sigma)
     angle = wrap_angle(0.5 * np.arctan2(s, c))
-    width_px = _blur(np.asarray(width, dtype=np.float32), cfg.width_sigma) * cfg.width_scale_px
-    return q_s, angle.astype(np.float32), width_px
+    width_map = _blur(np.asarray(width, dtype=np.float32), cfg.width_sigma)
+    return q_s, angle.astype(np.float32), width_map * width_unit(cfg, px_per_m)
+
+
+def width_unit(cfg: PostprocessConfig, px_per_m: float | None = None) -> float:
+    """Model pixels per unit of the width map: width_scale_px, or width_max_m at `px_per_m` (metric models)."""
+    if cfg.width_max_m is None:
+        return cfg.width_scale_px
+    if px_per_m is None:
+        raise ValueError("a metric width map needs the model's pixels per metre")
+    return cfg.width_max_m * px_per_m
 
 
 def _smoothed_at(image: np.ndarray, r: int, c: int, sigma: float) -> float:
@@ -108,8 +122,10 @@ def decode_grasps(
     cfg: PostprocessConfig,
     top_k: int = 1,
     min_quality: float = 0.0,
+    px_per_m: float | None = None,
 ) -> list[PixelGrasp]:
-    """Best grasps first. Quality is the smoothed Q at the peak, clipped to [0, 1].
+    """Best grasps first. Quality is the smoothed Q at the peak, clipped to [0, 1]. Metric models need
+    `px_per_m` (`PreprocessConfig.model_px_per_m`) for the width in model pixels at the reference depth.
 
     Only Q is smoothed as a whole map (peaks need it); angle and width are smoothed at the peaks alone, which
     gives the values `smooth_maps` would hold there at a fraction of the cost.
@@ -119,7 +135,8 @@ def decode_grasps(
     for r, c in find_peaks(q_s, top_k, min_quality, cfg.nms_radius_px):
         angle = wrap_angle(0.5 * math.atan2(_smoothed_at(sin2, r, c, cfg.angle_sigma),
                                             _smoothed_at(cos2, r, c, cfg.angle_sigma)))
-        width_px = _smoothed_at(width, r, c, cfg.width_sigma) * cfg.width_scale_px
-        grasps.append(PixelGrasp(u=float(c), v=float(r), angle=float(angle), width_px=float(max(width_px, 0.0)),
-                                 quality=float(np.clip(q_s[r, c], 0.0, 1.0))))
+        value = max(_smoothed_at(width, r, c, cfg.width_sigma), 0.0)
+        width_m = None if cfg.width_max_m is None else value * cfg.width_max_m
+        grasps.append(PixelGrasp(u=float(c), v=float(r), angle=float(angle), width_px=value * width_unit(cfg, px_per_m),
+                                 quality=float(np.clip(q_s[r, c], 0.0, 1.0)), width_m=width_m))
     return grasps

@@ -5,8 +5,17 @@ differently. Everything here works on decoded numpy arrays (metric depth, R,G,B 
 the crop comes from the image shape or the request's roi alone.
 
 Order: choose a square crop -> resample depth (valid-weighted bilinear average, so holes do not bleed in) and RGB to
-`input_size` -> inpaint remaining holes (OpenCV) -> robust min-max normalise depth to [0, 1], RGB / 255 ->
-stack channels by mode. Must not import FastAPI, onnxruntime or torch.
+`input_size` -> inpaint remaining holes (OpenCV) -> depth channel -> RGB / 255 -> stack channels by mode.
+
+Two views of the frame, named by `PreprocessConfig.kind` in the manifest:
+- `paper`: a fixed share of the image, depth min-max normalised to [0, 1] (the paper's Eq. 1). Scale-blind: a small
+  near object and a big far one give the same input.
+- `metric`: the crop's side is `field_of_view_m * f / z_ref` frame pixels, with `z_ref` a robust depth of the scene
+  near the crop centre, so one model pixel is `field_of_view_m / input_size` metres at `z_ref` whatever the camera
+  height or focal length; the depth channel is the relief `(z_plane - z) / relief_scale_m` clipped to [-1, 1], with
+  `z_plane` the depth of the support plane fitted to the crop (the table, also under a tilted camera). A crop
+  that leaves the frame is padded, never squeezed: the pad reads as the reference plane (relief 0) and black RGB.
+Must not import FastAPI, onnxruntime or torch.
 """
 
 from __future__ import annotations
@@ -16,9 +25,12 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
+KINDS = ("paper", "metric")
+MIN_CROP_PX = 16  # a metric crop smaller than this holds too little of the frame to find a grasp in
+
 
 class NoValidDepth(ValueError):
-    """The depth image holds no usable reading inside the crop."""
+    """The depth image holds no usable reading inside the crop (or none near its centre to scale it by)."""
 
 
 @dataclass(frozen=True)
@@ -26,12 +38,25 @@ class PreprocessConfig:
     """Every constant of the frame -> input transform; recorded in the model manifest."""
 
     input_size: int = 304
-    crop_fraction: float = 1.0  # side of the centred square crop as a fraction of min(H, W)
+    kind: str = "paper"  # "paper" or "metric" (module docstring); manifests without it are paper models
+    crop_fraction: float = 1.0  # paper: side of the centred square crop as a fraction of min(H, W)
+    field_of_view_m: float = 0.25  # metric: the crop's side in metres at z_ref
+    relief_scale_m: float = 0.10  # metric: relief of this height above z_ref reads 1
+    reference_percentile: float = 75.0  # metric: z_ref = this percentile of valid depth around the crop centre
     depth_low_percentile: float = 0.5  # robust min-max: percentiles instead of raw min/max (noise spikes)
     depth_high_percentile: float = 99.5
     depth_min_span_m: float = 0.01  # a flat table is not stretched into full-range noise
     inpaint_radius_px: int = 3
     rgb_scale: float = 255.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"unknown preprocessing kind {self.kind!r}; expected one of {list(KINDS)}")
+
+    @property
+    def model_px_per_m(self) -> float | None:
+        """Model pixels per metre at the reference depth (metric view only)."""
+        return self.input_size / self.field_of_view_m if self.kind == "metric" else None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -45,13 +70,15 @@ class PreprocessConfig:
 class Crop:
     """A square region of the frame (x0, y0, size in frame pixels) resampled to out_size x out_size.
 
-    Pixel centres map as OpenCV's resize maps them: model = (frame - x0 + 0.5) * scale - 0.5.
+    Pixel centres map as OpenCV's resize maps them: model = (frame - x0 + 0.5) * scale - 0.5. A metric crop may
+    reach beyond the frame (x0 < 0, ...); it carries the reference depth `z_ref` its relief is measured from.
     """
 
     x0: int
     y0: int
     size: int
     out_size: int = 304
+    z_ref: float | None = None
 
     @property
     def scale(self) -> float:
@@ -67,23 +94,73 @@ class Crop:
         return (u + 0.5) / s - 0.5 + self.x0, (v + 0.5) / s - 0.5 + self.y0
 
 
-def choose_crop(height: int, width: int, cfg: PreprocessConfig, roi: tuple[int, int, int, int] | None = None) -> Crop:
-    """The square fed to the model: centred by default, or around the request's roi [x, y, w, h].
+def choose_crop(depth_m: np.ndarray, cfg: PreprocessConfig, focal_px: float,
+                roi: tuple[int, int, int, int] | None = None) -> Crop:
+    """The square fed to the model: centred on the frame by default, or on the request's roi [x, y, w, h].
 
-    A roi must lie inside the frame (ValueError otherwise); a non-square roi becomes the square of its longer
-    side, shifted to stay inside the frame, because a non-uniform resize would distort grasp angles.
+    A roi must lie inside the frame (ValueError otherwise). Paper view: a non-square roi becomes the square of its
+    longer side, shifted to stay inside the frame (a non-uniform resize would distort grasp angles). Metric view:
+    the side is metric (`field_of_view_m` at z_ref) unless the roi asks for more; NoValidDepth when no reading near
+    the centre gives z_ref, or when the scene is so far that the crop would be a few pixels.
     """
+    height, width = depth_m.shape[:2]
     short = min(height, width)
+    if roi is not None:
+        x, y, w, h = (int(round(float(a))) for a in roi)
+        if w <= 0 or h <= 0 or x < 0 or y < 0 or x + w > width or y + h > height:
+            raise ValueError(f"roi {list(roi)} is not inside the {width}x{height} frame")
+    if cfg.kind == "metric":
+        centre = (width / 2, height / 2) if roi is None else (x + w / 2, y + h / 2)
+        z_ref = reference_depth(depth_m, centre, cfg, focal_px)
+        side = int(round(cfg.field_of_view_m * focal_px / z_ref))
+        if roi is not None:
+            side = max(side, w, h)
+        if side < MIN_CROP_PX:
+            raise NoValidDepth(f"the scene is {z_ref:.2f} m away: a {cfg.field_of_view_m} m view would be {side} px")
+        return Crop(int(round(centre[0] - side / 2)), int(round(centre[1] - side / 2)), side, cfg.input_size, z_ref)
     if roi is None:
         side = max(1, min(short, int(round(cfg.crop_fraction * short))))
         return Crop((width - side) // 2, (height - side) // 2, side, cfg.input_size)
-    x, y, w, h = (int(round(float(a))) for a in roi)
-    if w <= 0 or h <= 0 or x < 0 or y < 0 or x + w > width or y + h > height:
-        raise ValueError(f"roi {list(roi)} is not inside the {width}x{height} frame")
     side = min(short, max(w, h))
     x0 = min(max(0, x + w // 2 - side // 2), width - side)
     y0 = min(max(0, y + h // 2 - side // 2), height - side)
     return Crop(x0, y0, side, cfg.input_size)
+
+
+def _window_percentile(depth_m: np.ndarray, centre: tuple[float, float], side: float,
+                       percentile: float) -> float | None:
+    """A percentile of the valid readings in a square window (every other pixel: the same figure, a quarter of
+    the work); None when the window holds none."""
+    height, width = depth_m.shape[:2]
+    half = max(2.0, side / 2)
+    x0, x1 = max(0, int(centre[0] - half)), min(width, int(centre[0] + half) + 1)
+    y0, y1 = max(0, int(centre[1] - half)), min(height, int(centre[1] + half) + 1)
+    window = depth_m[y0:y1:2, x0:x1:2]
+    good = window[valid_depth_mask(window)]
+    return float(np.percentile(good, percentile)) if good.size else None
+
+
+def reference_depth(depth_m: np.ndarray, centre: tuple[float, float], cfg: PreprocessConfig, focal_px: float) -> float:
+    """z_ref of the metric view: a high percentile of the depth around the centre, so mostly the surface the
+    objects stand on. Taken twice: over half the frame for a first scale, then over the metric window itself."""
+    z0 = _window_percentile(depth_m, centre, min(depth_m.shape[:2]) / 2, cfg.reference_percentile)
+    if z0 is None:
+        raise NoValidDepth("depth has no valid reading near the centre of the crop")
+    z_ref = _window_percentile(depth_m, centre, cfg.field_of_view_m * focal_px / z0, cfg.reference_percentile)
+    return z0 if z_ref is None else z_ref
+
+
+def cut(image: np.ndarray, crop: Crop, fill: float = 0) -> np.ndarray:
+    """The crop's pixels of an H x W (x C) image; where the crop leaves the frame, `fill`."""
+    height, width = image.shape[:2]
+    x0, y0, side = crop.x0, crop.y0, crop.size
+    if x0 >= 0 and y0 >= 0 and x0 + side <= width and y0 + side <= height:
+        return image[y0 : y0 + side, x0 : x0 + side]
+    out = np.full((side, side, *image.shape[2:]), fill, image.dtype)
+    xa, ya, xb, yb = max(x0, 0), max(y0, 0), min(x0 + side, width), min(y0 + side, height)
+    if xa < xb and ya < yb:
+        out[ya - y0 : yb - y0, xa - x0 : xb - x0] = image[ya:yb, xa:xb]
+    return out
 
 
 def crop_resize(image: np.ndarray, crop: Crop, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
@@ -92,7 +169,7 @@ def crop_resize(image: np.ndarray, crop: Crop, interpolation: int = cv2.INTER_LI
     Bilinear by default: several times cheaper than INTER_AREA at the 480 -> 304 ratio, and it is what training
     saw too, so the choice cannot make serving drift from training.
     """
-    patch = image[crop.y0 : crop.y0 + crop.size, crop.x0 : crop.x0 + crop.size]
+    patch = cut(image, crop)
     if crop.size == crop.out_size:
         return np.ascontiguousarray(patch)
     return cv2.resize(patch, (crop.out_size, crop.out_size), interpolation=interpolation)
@@ -122,9 +199,10 @@ def resample_depth(depth_m: np.ndarray, crop: Crop) -> np.ndarray:
     """Crop + resize depth as a valid-weighted average, so that holes shrink instead of smearing zeros.
 
     Works on the crop's pixels only (masks of the whole frame would cost three times as much), and skips the
-    weighting when the crop has no hole.
+    weighting when the crop has no hole. A metric crop's pad reads z_ref (relief 0), not a hole to inpaint.
     """
-    patch = np.asarray(depth_m, dtype=np.float32)[crop.y0 : crop.y0 + crop.size, crop.x0 : crop.x0 + crop.size]
+    pad = crop.z_ref if crop.z_ref is not None else 0.0
+    patch = cut(np.asarray(depth_m, dtype=np.float32), crop, pad)
     size = (crop.out_size, crop.out_size)
     valid = valid_depth_mask(patch)
     if valid.all():
@@ -151,18 +229,58 @@ def normalise_depth(depth_m: np.ndarray, cfg: PreprocessConfig) -> np.ndarray:
     return np.clip((depth_m - lo) / span, 0.0, 1.0).astype(np.float32)
 
 
+PLANE_GRID_PX = 8  # the support plane is fitted to every 8th pixel of the model-sized depth
+PLANE_BAND_M = 0.003  # points more than this above the fitted plane are objects, left out of the next fit
+
+
+def support_plane(depth_m: np.ndarray, z_ref: float) -> np.ndarray:
+    """Depth of the surface the objects stand on, per pixel: a plane fitted to the depth, objects left out.
+
+    A plane's inverse depth is affine in pixel coordinates, so three least-squares passes of 1/z = a u + b v + c,
+    each dropping the points that stand above the last fit, find the table under a tilted camera too. Falls back
+    to the flat z_ref where too few points remain for a fit.
+    """
+    size = depth_m.shape[0]
+    v, u = np.mgrid[0:size:PLANE_GRID_PX, 0:size:PLANE_GRID_PX].astype(np.float64)
+    z = depth_m[::PLANE_GRID_PX, ::PLANE_GRID_PX].astype(np.float64)
+    design = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
+    inverse = 1.0 / z.ravel()
+    keep = np.ones(u.size, bool)
+    coeffs = np.array([0.0, 0.0, 1.0 / z_ref])
+    for _ in range(3):
+        if keep.sum() < 10:
+            break
+        coeffs = np.linalg.lstsq(design[keep], inverse[keep], rcond=None)[0]
+        keep = 1.0 / np.maximum(design @ coeffs, 1e-6) - z.ravel() < PLANE_BAND_M
+    axis = np.arange(size, dtype=np.float32)
+    a, b, c = (np.float32(k) for k in coeffs)
+    inverse_plane = (a * axis)[None, :] + (b * axis + c)[:, None]
+    return 1.0 / np.maximum(inverse_plane, np.float32(1e-6))
+
+
+def relief(depth_m: np.ndarray, z_ref: float, cfg: PreprocessConfig) -> np.ndarray:
+    """Metric view's depth channel: height above the support plane along each ray, in relief_scale_m."""
+    return np.clip((support_plane(depth_m, z_ref) - depth_m) / cfg.relief_scale_m, -1.0, 1.0).astype(np.float32)
+
+
 def depth_channel(depth_m: np.ndarray, crop: Crop, cfg: PreprocessConfig) -> np.ndarray:
     """The network's depth channel for one frame."""
     small = resample_depth(depth_m, crop)
     if not valid_depth_mask(small).any():
         raise NoValidDepth("depth has no valid reading inside the crop")
-    return normalise_depth(inpaint_depth(small, cfg.inpaint_radius_px), cfg)
+    filled = inpaint_depth(small, cfg.inpaint_radius_px)
+    if cfg.kind == "metric":
+        return relief(filled, crop.z_ref, cfg)
+    return normalise_depth(filled, cfg)
 
 
 def preprocess(
     depth_m: np.ndarray, rgb: np.ndarray | None, mode: str, cfg: PreprocessConfig, crop: Crop
 ) -> np.ndarray:
-    """Frame -> network input [C, input_size, input_size] float32 in [0, 1], channels as the mode names them."""
+    """Frame -> network input [C, input_size, input_size] float32, channels as the mode names them.
+
+    RGB in [0, 1]; depth in [0, 1] (paper) or relief in [-1, 1] (metric). `crop` comes from `choose_crop`.
+    """
     depth = depth_channel(depth_m, crop, cfg)
     if mode == "depth":
         return depth[np.newaxis]

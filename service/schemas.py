@@ -14,7 +14,8 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 # Bounds wide enough for any real camera, narrow enough that the geometry cannot overflow or underflow.
-Focal = Annotated[float, Field(ge=1e-3, le=1e7, allow_inf_nan=False)]
+MIN_FOCAL_PX, MAX_FOCAL_PX = 50.0, 20_000.0  # beyond these no real camera: a typo, or the wrong units
+Focal = Annotated[float, Field(ge=MIN_FOCAL_PX, le=MAX_FOCAL_PX, allow_inf_nan=False)]
 Principal = Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)]
 Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 Row4 = Annotated[list[Finite], Field(min_length=4, max_length=4)]
@@ -59,8 +60,9 @@ class Intrinsics(BaseModel):
     def _complete(self) -> Intrinsics:
         if self.K is not None:
             k = self.K
-            if not (1e-3 <= k[0] <= 1e7 and 1e-3 <= k[4] <= 1e7):
-                raise ValueError("K[0] (fx) and K[4] (fy) must be positive focal lengths (1e-3 to 1e7 px)")
+            if not (MIN_FOCAL_PX <= k[0] <= MAX_FOCAL_PX and MIN_FOCAL_PX <= k[4] <= MAX_FOCAL_PX):
+                raise ValueError(f"K[0] (fx) and K[4] (fy) must be focal lengths of {MIN_FOCAL_PX:g} to "
+                                 f"{MAX_FOCAL_PX:g} px")
             if abs(k[2]) > 1e6 or abs(k[5]) > 1e6:
                 raise ValueError("K[2] (cx) and K[5] (cy) must lie within 1e6 px")
             if abs(k[6]) > 1e-9 or abs(k[7]) > 1e-9 or abs(k[8] - 1) > 1e-9:

@@ -1,27 +1,38 @@
 """`dataset`: writes a Cornell-layout grasp dataset whose labels were executed in simulation.
 
-Each image is a settled scene seen by an SR300-like camera from 30-60 cm; its positive and
-negative rectangles are grasp candidates that held or failed when the floating gripper tried them.
-Image i is drawn from the seed sequence (seed, i) alone, so the dataset is the same whatever the
-worker count, and a rerun skips images whose files are all there. Layout per image n = 100 + i in
-folder f"{n // 100:02d}": pcd{n}r.png, d.tiff (noisy, 0 = no reading), d_clean.tiff, mask.png,
-cpos.txt, cneg.txt, meta.json; plus dataset.json, noise_vs_height.{png,json} and samples/ at the root.
+A scene is labelled once and seen many times (as Jacquard does): after the objects settle, candidates sampled in
+a top-down labelling view are executed with the floating gripper, each tested grasp is stored in 3D in
+`scenes/sceneNNNNN.json` (format in docs/grasp_format.md), and `views_per_scene` cameras (30-65 cm high, lateral
+offsets, tilt up to 10 deg, any roll, focal lengths 440-620 px, fresh noise per view) render the same settled
+scene; the 3D grasps are projected into each view as rectangles, and those hidden behind something or outside
+the frame are dropped. A grasp is tested once whatever the number of views, and no scene is redrawn for having
+few positives (a flat plate has few).
+
+Image i is view i % K of scene i // K; scene s is drawn from the seed sequence (seed, s) alone and view k from
+(seed, s, k + 1), so the dataset is the same whatever the worker count, and a rerun regenerates only scenes with
+a missing view, identically. Layout per image n = 100 + i in folder f"{n // 100:02d}": pcd{n}r.png, d.tiff
+(noisy, 0 = no reading), d_clean.tiff, mask.png, cpos.txt, cneg.txt, meta.json (written last; its
+`positive_width_m` lists each positive's jaw opening at contact, in cpos order); plus dataset.json,
+noise_vs_height.{png,json}, scenes/ and samples/ at the root.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import multiprocessing
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import cv2
 import numpy as np
+from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
-from sim_harness.camera import CameraConfig, Frame, look_at_pose, render
+from service.postprocess import wrap_angle
+from sim_harness.camera import CameraConfig, Frame, Intrinsics, deproject, look_at_pose, project, render
 from sim_harness.grasp_sampling import ImageGrasp, SamplingConfig, sample_candidates
 from sim_harness.gripper import Gripper, GripperConfig
 from sim_harness.labelling import Labels, TrialConfig, label_grasps
@@ -30,7 +41,7 @@ from sim_harness.objects import ObjectLoader, TextureBank, object_set
 from sim_harness.physics import Physics
 from sim_harness.scene import Scene, SceneConfig, build_scene
 
-GENERATOR_VERSION = "1.0.0"
+GENERATOR_VERSION = "2.0.0"
 FIRST_IMAGE = 100  # Cornell numbers its images from pcd0100
 SUFFIXES = ("r.png", "d.tiff", "d_clean.tiff", "mask.png", "cpos.txt", "cneg.txt", "meta.json")
 TIFF_FLAGS = [cv2.IMWRITE_TIFF_COMPRESSION, cv2.IMWRITE_TIFF_COMPRESSION_ADOBE_DEFLATE,
@@ -40,14 +51,16 @@ TIFF_FLAGS = [cv2.IMWRITE_TIFF_COMPRESSION, cv2.IMWRITE_TIFF_COMPRESSION_ADOBE_D
 @dataclass(frozen=True)
 class GeneratorConfig:
     objects: str = "train"
-    heights_m: tuple[float, float] = (0.30, 0.60)
-    tilt_max_deg: float = 5.0
-    aim_jitter_m: float = 0.03  # the camera aims this far from the objects' centre at most
-    retests: int = 3  # perturbed re-tests of positives and of negatives per image
-    min_positives: int = 3
-    max_attempts: int = 3  # new scenes drawn for an image with fewer positives than that
+    views_per_scene: int = 8
+    heights_m: tuple[float, float] = (0.30, 0.65)
+    tilt_max_deg: float = 10.0
+    aim_jitter_m: float = 0.04  # each view aims this far from the objects' centre at most
+    focal_px: tuple[float, float] = (440.0, 620.0)  # each view's fx is drawn from this range (fy = fx * 471/474)
+    label_height_m: float = 0.45  # the top-down view candidates are sampled in
+    occlusion_m: float = 0.01  # a grasp whose top is this far behind the rendered surface is hidden in a view
+    retests: int = 3  # perturbed re-tests of positives and of negatives per scene
     scene: SceneConfig = field(default_factory=SceneConfig)
-    sampling: SamplingConfig = field(default_factory=lambda: SamplingConfig(antipodal=24, random=8))
+    sampling: SamplingConfig = field(default_factory=lambda: SamplingConfig(antipodal=96, random=24))
     trial: TrialConfig = field(default_factory=TrialConfig)
     gripper: GripperConfig = field(default_factory=GripperConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
@@ -59,22 +72,76 @@ def image_stem(out: Path, index: int) -> Path:
     return out / f"{n // 100:02d}" / f"pcd{n:04d}"
 
 
+def scene_path(out: Path, scene: int) -> Path:
+    return out / "scenes" / f"scene{scene:05d}.json"
+
+
 def is_complete(out: Path, index: int) -> bool:
     stem = image_stem(out, index)
     return all(Path(f"{stem}{s}").exists() for s in SUFFIXES)
 
 
-@dataclass
-class _Attempt:
-    scene: Scene
-    frame: Frame
-    height_m: float
-    labels: Labels
-    timing_s: dict
+def scene_views(scene: int, views_per_scene: int, images: int) -> list[int]:
+    """Image indices of one scene's views (the last scene may have fewer)."""
+    return [i for i in range(scene * views_per_scene, (scene + 1) * views_per_scene) if i < images]
 
 
-class ImageGenerator:
-    """One simulation world that renders and labels images; one per worker process."""
+def _write_json(path: Path, content: dict) -> None:
+    """Atomic: a reader (or a resumed run) never sees half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(content, indent=1))
+    os.replace(tmp, path)
+
+
+def tested_grasps(labels: Labels, frame: Frame) -> list[dict]:
+    """Every executed candidate in the base frame (the scene file's `grasps`, docs/grasp_format.md).
+
+    `width_m`, the width label, is the silhouette chord for antipodal candidates (what an opening must clear) and
+    the jaw opening after closing for random ones that held (they have no chord).
+    """
+    records = []
+    for g, success, contact, pose in zip(labels.grasps, labels.success, labels.contact_opening_m, labels.poses,
+                                         strict=True):
+        top = deproject(g.u, g.v, g.surface_depth_m, frame.intrinsics, frame.T_base_camera)[0]
+        axes = Rotation.from_quat(pose.orientation).as_matrix()
+        width = g.chord_m if g.chord_m is not None else (contact if success else g.opening_m)
+        records.append({
+            "kind": g.kind, "success": bool(success), "top_m": [round(float(c), 6) for c in top],
+            "tcp_m": [round(float(c), 6) for c in pose.position],
+            "axis": [round(float(c), 6) for c in axes[:, 0]], "approach": [round(float(c), 6) for c in axes[:, 2]],
+            "opening_m": round(float(g.opening_m), 6), "chord_m": None if g.chord_m is None else round(g.chord_m, 6),
+            "contact_opening_m": round(float(contact), 6), "width_m": round(float(width), 6),
+        })
+    return records
+
+
+def project_grasps(grasps: list[dict], frame: Frame, occlusion_m: float) -> list[tuple[ImageGrasp, bool]]:
+    """The scene's 3D grasps as seen by one view: centre, angle and width from the projected jaw line; a grasp
+    outside the frame or behind a nearer surface is dropped."""
+    if not grasps:
+        return []
+    intr = frame.intrinsics
+    top = np.array([g["top_m"] for g in grasps])
+    half = np.array([g["axis"] for g in grasps]) * np.array([g["width_m"] for g in grasps])[:, None] / 2
+    centre, end_a, end_b = (project(p, intr, frame.T_base_camera) for p in (top, top - half, top + half))
+    seen = []
+    height, width = frame.depth_m.shape
+    for g, (u, v, z), a, b in zip(grasps, centre, end_a, end_b, strict=True):
+        col, row = int(round(u)), int(round(v))
+        if not (0 <= col < width and 0 <= row < height) or z <= 0:
+            continue
+        window = frame.depth_m[max(0, row - 1): row + 2, max(0, col - 1): col + 2]
+        if float(np.median(window)) < z - occlusion_m:
+            continue
+        angle = float(wrap_angle(math.atan2(-(b[1] - a[1]), b[0] - a[0])))
+        seen.append((ImageGrasp(float(u), float(v), angle, g["width_m"], float(z), g["kind"], g["chord_m"]),
+                     g["success"]))
+    return seen
+
+
+class SceneGenerator:
+    """One simulation world that labels scenes and renders their views; one per worker process."""
 
     def __init__(self, cfg: GeneratorConfig) -> None:
         self.cfg = cfg
@@ -87,105 +154,126 @@ class ImageGenerator:
         self.loader.close()
         self.physics.close()
 
-    def _attempt(self, rng: np.random.Generator) -> _Attempt:
+    def label(self, scene: Scene, rng: np.random.Generator) -> tuple[Labels, Frame]:
+        """Samples candidates in a top-down view of the settled scene and executes each once."""
         cfg = self.cfg
-        t0 = time.perf_counter()
-        scene = build_scene(self.physics, self.loader, self.pool, rng, self.textures, cfg.scene)
-        t1 = time.perf_counter()
-        height = float(rng.uniform(*cfg.heights_m))
-        aim = np.r_[scene.centre + rng.uniform(-cfg.aim_jitter_m, cfg.aim_jitter_m, 2), 0.0]
-        T = look_at_pose(aim, height, np.deg2rad(rng.uniform(0.0, cfg.tilt_max_deg)), rng.uniform(-np.pi, np.pi),
-                         rng.uniform(-np.pi, np.pi))
-        light = np.r_[rng.normal(0.0, 1.0, 2), rng.uniform(2.0, 4.0)]
-        frame = render(self.physics, T, cfg.camera, light_direction=light)
-        t2 = time.perf_counter()
+        T = look_at_pose(np.r_[scene.centre, 0.0], cfg.label_height_m)
+        frame = render(self.physics, T, replace(cfg.camera, shadow=False))
         gripper = Gripper(self.physics, cfg.gripper)
         state = self.physics.save_state()
         grasps = sample_candidates(scene.mask(frame.segmentation), frame.depth_m, frame.intrinsics, rng, cfg.sampling)
         labels = label_grasps(self.physics, gripper, state, grasps, frame.intrinsics, T,
                               [o.body for o in scene.objects], rng, cfg.retests, cfg.trial)
         self.physics.remove_state(state)
-        t3 = time.perf_counter()
-        return _Attempt(scene, frame, height, labels, {"settle": t1 - t0, "render": t2 - t1, "trials": t3 - t2})
+        return labels, frame
 
-    def generate(self, seed: int, index: int, out: Path) -> dict:
-        """Renders, labels and writes image `index`; returns its meta.json content."""
-        rng = np.random.default_rng([seed, index])
-        best, timing, attempts = None, {"settle": 0.0, "render": 0.0, "trials": 0.0}, 0
-        while attempts < self.cfg.max_attempts:
-            attempts += 1
-            attempt = self._attempt(rng)
-            timing = {k: timing[k] + attempt.timing_s[k] for k in timing}
-            if best is None or sum(attempt.labels.success) > sum(best.labels.success):
-                best = attempt
-            if sum(best.labels.success) >= self.cfg.min_positives:
-                break
+    def view(self, scene: Scene, rng: np.random.Generator) -> tuple[Frame, float]:
+        cfg = self.cfg
+        height = float(rng.uniform(*cfg.heights_m))
+        aim = np.r_[scene.centre + rng.uniform(-cfg.aim_jitter_m, cfg.aim_jitter_m, 2), 0.0]
+        T = look_at_pose(aim, height, np.deg2rad(rng.uniform(0.0, cfg.tilt_max_deg)), rng.uniform(-np.pi, np.pi),
+                         rng.uniform(-np.pi, np.pi))
+        base = cfg.camera.intrinsics
+        fx = float(rng.uniform(*cfg.focal_px))
+        camera = replace(cfg.camera, intrinsics=replace(base, fx=fx, fy=fx * base.fy / base.fx))
+        light = np.r_[rng.normal(0.0, 1.0, 2), rng.uniform(2.0, 4.0)]
+        return render(self.physics, T, camera, light_direction=light), height
+
+    def generate(self, seed: int, scene_index: int, out: Path, images: int) -> list[dict]:
+        """Settles scene `scene_index`, renders its views (before any gripper enters the world), labels it,
+        writes its scene file, then its views; returns the views' meta.json."""
+        cfg = self.cfg
         t0 = time.perf_counter()
-        frame = best.frame
-        noisy = add_depth_noise(frame.depth_m, frame.rgb, frame.intrinsics, rng, self.cfg.noise)
-        timing["noise"] = time.perf_counter() - t0
-        meta = self._write(out, index, seed, best, noisy, attempts, timing)
-        return meta
+        rng = np.random.default_rng([seed, scene_index])
+        scene = build_scene(self.physics, self.loader, self.pool, rng, self.textures, cfg.scene)
+        t1 = time.perf_counter()
+        indices = scene_views(scene_index, cfg.views_per_scene, images)
+        views = []
+        for k in range(len(indices)):
+            view_rng = np.random.default_rng([seed, scene_index, k + 1])
+            frame, height = self.view(scene, view_rng)
+            views.append((frame, height, add_depth_noise(frame.depth_m, frame.rgb, frame.intrinsics, view_rng,
+                                                         cfg.noise)))
+        t2 = time.perf_counter()
+        labels, label_frame = self.label(scene, rng)
+        t3 = time.perf_counter()
+        grasps = tested_grasps(labels, label_frame)
+        _write_json(scene_path(out, scene_index), {
+            "scene": scene_index, "seed": seed, "object_ids": scene.object_ids, "object_set": cfg.objects,
+            "label_view": {"intrinsics": label_frame.intrinsics.to_dict(),
+                           "T_base_camera": label_frame.T_base_camera.tolist()},
+            "candidates": {k: sum(g.kind == k for g in labels.grasps) for k in ("antipodal", "random")},
+            "positives": int(sum(labels.success)),
+            "retest": {"positive": labels.retest_positive, "negative": labels.retest_negative},
+            "grasps": grasps, "generator_version": GENERATOR_VERSION,
+        })
+        share = {"settle": (t1 - t0) / len(indices), "render": (t2 - t1) / len(indices),
+                 "trials": (t3 - t2) / len(indices)}
+        metas = []
+        for k, (index, (frame, height, noisy)) in enumerate(zip(indices, views, strict=True)):
+            t4 = time.perf_counter()
+            seen = project_grasps(grasps, frame, cfg.occlusion_m)
+            metas.append(self._write(out, index, seed, scene, scene_index, k, frame, height, noisy, seen,
+                                     {**share, "write": time.perf_counter() - t4}))
+        return metas
 
-    def _write(self, out: Path, index: int, seed: int, attempt: _Attempt, noisy: np.ndarray, attempts: int,
-               timing: dict) -> dict:
+    def _write(self, out: Path, index: int, seed: int, scene: Scene, scene_index: int, view: int, frame: Frame,
+               height: float, noisy: np.ndarray, seen: list[tuple[ImageGrasp, bool]], timing: dict) -> dict:
         t0 = time.perf_counter()
         stem = image_stem(out, index)
         stem.parent.mkdir(parents=True, exist_ok=True)
-        frame, labels = attempt.frame, attempt.labels
         cv2.imwrite(f"{stem}r.png", cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR))
         cv2.imwrite(f"{stem}d.tiff", noisy.astype(np.float32), TIFF_FLAGS)
         cv2.imwrite(f"{stem}d_clean.tiff", frame.depth_m.astype(np.float32), TIFF_FLAGS)
-        cv2.imwrite(f"{stem}mask.png", attempt.scene.mask(frame.segmentation))
-        positives = [g for g, s in zip(labels.grasps, labels.success, strict=True) if s]
-        negatives = [g for g, s in zip(labels.grasps, labels.success, strict=True) if not s]
-        _write_rectangles(Path(f"{stem}cpos.txt"), positives, frame, self.cfg.gripper.finger_width_m)
-        _write_rectangles(Path(f"{stem}cneg.txt"), negatives, frame, self.cfg.gripper.finger_width_m)
-        timing["write"] = time.perf_counter() - t0
+        cv2.imwrite(f"{stem}mask.png", scene.mask(frame.segmentation))
+        positives = [g for g, ok in seen if ok]
+        negatives = [g for g, ok in seen if not ok]
+        finger = self.cfg.gripper.finger_width_m
+        _write_rectangles(Path(f"{stem}cpos.txt"), positives, frame.intrinsics, finger)
+        _write_rectangles(Path(f"{stem}cneg.txt"), negatives, frame.intrinsics, finger)
         meta = {
             "intrinsics": frame.intrinsics.to_dict(),
             "T_base_camera": frame.T_base_camera.tolist(),
-            "height_m": attempt.height_m,
-            "object_ids": attempt.scene.object_ids,
+            "height_m": height,
+            "object_ids": scene.object_ids,
             "object_set": self.cfg.objects,
             "noise": self.cfg.noise.to_dict(),
             "clean_depth": f"{stem.name}d_clean.tiff",
             "seed": seed,
             "index": index,
+            "scene": scene_index,
+            "view": view,
+            "scene_file": scene_path(Path("."), scene_index).as_posix(),
             "n_pos": len(positives),
             "n_neg": len(negatives),
-            "candidates": {k: sum(g.kind == k for g in labels.grasps) for k in ("antipodal", "random")},
-            "retest": {"positive": labels.retest_positive, "negative": labels.retest_negative},
-            "attempts": attempts,
-            "timing_s": timing,
+            "positive_width_m": [round(g.opening_m, 6) for g in positives],
+            "timing_s": {**timing, "write": timing["write"] + time.perf_counter() - t0},
             "generator_version": GENERATOR_VERSION,
         }
-        tmp = Path(f"{stem}meta.json.tmp")
-        tmp.write_text(json.dumps(meta, indent=1))
-        os.replace(tmp, f"{stem}meta.json")  # written last: its presence marks a finished image
+        _write_json(Path(f"{stem}meta.json"), meta)  # written last: its presence marks a finished image
         return meta
 
 
-def _write_rectangles(path: Path, grasps: list[ImageGrasp], frame: Frame, finger_width_m: float) -> None:
+def _write_rectangles(path: Path, grasps: list[ImageGrasp], intr: Intrinsics, finger_width_m: float) -> None:
     lines = []
     for g in grasps:
-        corners = g.corners(frame.intrinsics, finger_width_m)
-        corners[:, 0] = np.clip(corners[:, 0], 0.0, frame.intrinsics.width - 1.0)
-        corners[:, 1] = np.clip(corners[:, 1], 0.0, frame.intrinsics.height - 1.0)
+        corners = g.corners(intr, finger_width_m)
+        corners[:, 0] = np.clip(corners[:, 0], 0.0, intr.width - 1.0)
+        corners[:, 1] = np.clip(corners[:, 1], 0.0, intr.height - 1.0)
         lines += [f"{x:.2f} {y:.2f}" for x, y in corners]
     path.write_text("".join(line + "\n" for line in lines))
 
 
-_WORKER: ImageGenerator | None = None  # one world per worker process, created by the pool initializer
+_WORKER: SceneGenerator | None = None  # one world per worker process, created by the pool initializer
 
 
 def _init_worker(cfg: GeneratorConfig) -> None:
     global _WORKER
     cv2.setNumThreads(1)
-    _WORKER = ImageGenerator(cfg)
+    _WORKER = SceneGenerator(cfg)
 
 
-def _generate(job: tuple[int, int, Path]) -> dict:
+def _generate(job: tuple[int, int, Path, int]) -> list[dict]:
     return _WORKER.generate(*job)
 
 
@@ -227,19 +315,30 @@ def generation_runs(out: Path, run_s: float, generated: int, workers: int | None
             "workers": workers, "runs": runs}
 
 
-def summarise(out: Path, images: int, seed: int, args: dict, run_s: float, generated: int) -> dict:
+def summarise(out: Path, images: int, views_per_scene: int, seed: int, args: dict, run_s: float,
+              generated: int) -> dict:
     metas = [json.loads(Path(f"{image_stem(out, i)}meta.json").read_text()) for i in range(images)]
-    pos_retest = [r for m in metas for r in m["retest"]["positive"]]
-    neg_retest = [r for m in metas for r in m["retest"]["negative"]]
+    scenes = [json.loads(scene_path(out, s).read_text()) for s in range(math.ceil(images / views_per_scene))]
+    pos_retest = [r for s in scenes for r in s["retest"]["positive"]]
+    neg_retest = [r for s in scenes for r in s["retest"]["negative"]]
     per_image = {k: float(np.mean([m["timing_s"][k] for m in metas])) for k in metas[0]["timing_s"]}
+    counts = np.array([m["n_pos"] for m in metas])
     return {
         "generator_version": GENERATOR_VERSION,
         "seed": seed,
         "args": args,
         "images": images,
-        "positives": int(sum(m["n_pos"] for m in metas)),
+        "scenes": len(scenes),
+        "views_per_scene": views_per_scene,
+        "candidates_per_scene": float(np.mean([sum(s["candidates"].values()) for s in scenes])),
+        "positives_per_scene": float(np.mean([s["positives"] for s in scenes])),
+        "positives": int(counts.sum()),
         "negatives": int(sum(m["n_neg"] for m in metas)),
-        "images_with_3_positives": int(sum(m["n_pos"] >= 3 for m in metas)),
+        "positives_per_image": {"mean": float(counts.mean()), "p10": float(np.percentile(counts, 10)),
+                                "median": float(np.median(counts)), "p90": float(np.percentile(counts, 90)),
+                                "zero": int((counts == 0).sum()),
+                                "histogram": np.histogram(counts, bins=[0, 1, 10, 20, 40, 80, 160, 10_000])[0].tolist(),
+                                "bins": [0, 1, 10, 20, 40, 80, 160]},
         "label_quality": {
             "perturbation": {"shift_m": 0.002, "turn_deg": 5.0},
             "positive_retests": len(pos_retest),
@@ -261,22 +360,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--objects", default="train",
                         help="object set: train (default: random_urdfs train ids + shapes + toys), test, "
                              "random_urdfs_train, random_urdfs_test, shapes, toys, or a folder of URDF/OBJ files")
-    parser.add_argument("--heights", nargs=2, type=float, default=(0.30, 0.60), metavar=("MIN", "MAX"),
-                        help="camera heights above the table in metres (default 0.30 0.60)")
+    parser.add_argument("--views", type=int, default=8, help="views rendered of each labelled scene (default 8)")
+    parser.add_argument("--heights", nargs=2, type=float, default=(0.30, 0.65), metavar=("MIN", "MAX"),
+                        help="camera heights above the table in metres (default 0.30 0.65)")
     parser.add_argument("--clutter", nargs=2, type=int, default=(1, 1), metavar=("MIN", "MAX"),
-                        help="objects per image, e.g. 2 5 for clutter (default 1 1)")
-    parser.add_argument("--antipodal", type=int, default=24, help="antipodal candidates tried per image (24)")
-    parser.add_argument("--random", type=int, default=8, help="random candidates tried per image (8)")
+                        help="objects per scene, e.g. 2 5 for clutter (default 1 1)")
+    parser.add_argument("--antipodal", type=int, default=96, help="antipodal candidates tried per scene (96)")
+    parser.add_argument("--random", type=int, default=24, help="random candidates tried per scene (24)")
     parser.add_argument("--retests", type=int, default=3,
-                        help="perturbed re-tests of positives and of negatives per image, for the quality report (3)")
-    parser.add_argument("--tilt-deg", type=float, default=5.0, help="largest camera tilt from vertical (5)")
+                        help="perturbed re-tests of positives and of negatives per scene, for the quality report (3)")
+    parser.add_argument("--tilt-deg", type=float, default=10.0, help="largest camera tilt from vertical (10)")
     parser.add_argument("--samples", type=int, default=4, help="sample PNGs written to OUT/samples (4)")
 
 
 def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
     return GeneratorConfig(
-        objects=args.objects, heights_m=tuple(args.heights), tilt_max_deg=args.tilt_deg, retests=args.retests,
-        scene=SceneConfig(objects_per_scene=tuple(args.clutter)),
+        objects=args.objects, views_per_scene=args.views, heights_m=tuple(args.heights), tilt_max_deg=args.tilt_deg,
+        retests=args.retests, scene=SceneConfig(objects_per_scene=tuple(args.clutter)),
         sampling=SamplingConfig(antipodal=args.antipodal, random=args.random),
     )
 
@@ -290,31 +390,34 @@ def run(args: argparse.Namespace) -> int:
     (out / "noise_vs_height.json").write_text(json.dumps(curve, indent=1))
     plot_noise_curve(curve, str(out / "noise_vs_height.png"))
 
-    todo = [i for i in range(args.images) if not is_complete(out, i)]
-    jobs = [(args.seed, i, out) for i in todo]
+    k = cfg.views_per_scene
+    scenes = [s for s in range(math.ceil(args.images / k))
+              if not all(is_complete(out, i) for i in scene_views(s, k, args.images))]
+    todo = sum(len(scene_views(s, k, args.images)) for s in scenes)
+    jobs = [(args.seed, s, out, args.images) for s in scenes]
     t0 = time.perf_counter()
-    progress = tqdm(total=len(todo), desc="images", unit="img", initial=0)
+    progress = tqdm(total=todo, desc="images", unit="img", initial=0)
     if args.workers <= 1:
         _init_worker(cfg)
         for job in jobs:
-            _generate(job)
-            progress.update()
+            progress.update(len(_generate(job)))
         _WORKER.close()
     else:
         with multiprocessing.get_context("spawn").Pool(args.workers, _init_worker, (cfg,)) as pool:
-            for _ in pool.imap_unordered(_generate, jobs):
-                progress.update()
+            for metas in pool.imap_unordered(_generate, jobs):
+                progress.update(len(metas))
     progress.close()
     run_s = time.perf_counter() - t0
 
     arg_dict = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k != "func"}
-    summary = summarise(out, args.images, args.seed, arg_dict, run_s, len(todo))
+    summary = summarise(out, args.images, cfg.views_per_scene, args.seed, arg_dict, run_s, todo)
     summary["config"] = json.loads(json.dumps(asdict(cfg), default=str))
     summary["samples"] = write_samples(out, list(range(min(args.samples, args.images))))
     summary["noise_plot"] = "noise_vs_height.png"
     (out / "dataset.json").write_text(json.dumps(summary, indent=1))
-    q = summary["label_quality"]
-    print(f"{args.images} images ({len(todo)} generated in {run_s:.0f} s), {summary['positives']} positives, "
+    q, per = summary["label_quality"], summary["positives_per_image"]
+    print(f"{args.images} images of {summary['scenes']} scenes ({todo} generated in {run_s:.0f} s), "
+          f"{summary['positives']} positives (per image mean {per['mean']:.1f}, p10 {per['p10']:.0f}), "
           f"{summary['negatives']} negatives; re-test hold rate: positives {q['positive_hold_rate']}, "
           f"negatives {q['negative_hold_rate']}; {out / 'dataset.json'}")
     return 0

@@ -5,7 +5,9 @@ inside the friction cone of the closing axis. Seen from the camera, those faces 
 boundary, so candidates are found by casting a ray from a boundary pixel inwards (close to its normal)
 to where it leaves the object, and keeping pairs whose exit normal is also inside the cone. Random
 candidates (anywhere on or near the objects, any angle and opening) add the hard negatives a
-detector must learn. Nothing here runs physics; `labelling.py` decides which candidates hold.
+detector must learn. An antipodal centre is the chord's midpoint shifted along the closing axis by up to
+`centre_shift` of the clearance, so labels do not teach that only exact midpoints hold. Nothing here runs
+physics; `labelling.py` decides which candidates hold.
 """
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from service.geometry import metres_to_pixels, pixels_to_metres
 from service.postprocess import wrap_angle
 from sim_harness.camera import Intrinsics
 
@@ -28,6 +31,7 @@ class SamplingConfig:
     max_opening_m: float = 0.08
     finger_width_m: float = 0.02
     random_opening_m: tuple[float, float] = (0.02, 0.08)
+    centre_shift: float = 0.4  # antipodal centres move along the axis by up to this share of half the clearance
 
 
 @dataclass(frozen=True)
@@ -35,7 +39,8 @@ class ImageGrasp:
     """A grasp in the pixels of the frame, with the metric opening it is tested with.
 
     `angle` follows the conventions (closing axis from +u towards -v, in [-pi/2, pi/2));
-    `surface_depth_m` is the clean depth at the centre, the depth at which pixels and metres relate.
+    `surface_depth_m` is the clean depth at the centre, the depth at which pixels and metres relate;
+    `opening_m` is what the gripper opens to, `chord_m` the object's width across the axis (antipodal only).
     """
 
     u: float
@@ -44,23 +49,22 @@ class ImageGrasp:
     opening_m: float
     surface_depth_m: float
     kind: str  # "antipodal" or "random"
+    chord_m: float | None = None
 
     def axis(self) -> np.ndarray:
         return np.array([np.cos(self.angle), -np.sin(self.angle)])
 
-    def pixels(self, length_m: float, direction: np.ndarray, intr: Intrinsics) -> float:
+    def pixels(self, length_m: float, angle: float, intr: Intrinsics) -> float:
         """A metric length at the grasp depth along an image direction, in pixels."""
-        return length_m / self.surface_depth_m * float(np.hypot(intr.fx * direction[0], intr.fy * direction[1]))
+        return metres_to_pixels(length_m, angle, self.surface_depth_m, intr.fx, intr.fy)
 
-    def width_px(self, intr: Intrinsics) -> float:
-        return self.pixels(self.opening_m, self.axis(), intr)
-
-    def corners(self, intr: Intrinsics, finger_width_m: float) -> np.ndarray:
-        """Cornell rectangle, 4 x 2 (x, y): corner0 -> corner1 is the opening, corner1 -> corner2 the jaw."""
+    def corners(self, intr: Intrinsics, finger_width_m: float, length_m: float | None = None) -> np.ndarray:
+        """Cornell rectangle, 4 x 2 (x, y): corner0 -> corner1 is the opening (`length_m`, default the
+        gripper's opening), corner1 -> corner2 the jaw."""
         a = self.axis()
         b = np.array([-a[1], a[0]])
-        half_w = a * self.width_px(intr) / 2
-        half_h = b * self.pixels(finger_width_m, b, intr) / 2
+        half_w = a * self.pixels(self.opening_m if length_m is None else length_m, self.angle, intr) / 2
+        half_h = b * self.pixels(finger_width_m, self.angle + np.pi / 2, intr) / 2
         c = np.array([self.u, self.v])
         return np.array([c - half_w - half_h, c + half_w - half_h, c + half_w + half_h, c - half_w + half_h])
 
@@ -111,14 +115,16 @@ def antipodal_candidates(object_mask: np.ndarray, depth_m: np.ndarray, intr: Int
         n2 = np.array([nx[int(round(y2)), int(round(x2))], ny[int(round(y2)), int(round(x2))]])
         if np.dot(n2, d) < cos_cone or np.dot(-n1, d) < cos_cone:
             continue
-        u, v = (x1 + x2) / 2, (y1 + y2) / 2
-        z = _surface_depth(depth_m, u, v)
-        width_m = (steps[k] + 1.0) * z / float(np.hypot(intr.fx * d[0], intr.fy * d[1]))
-        opening = width_m + rng.uniform(*cfg.clearance_m)
+        angle = float(wrap_angle(float(np.arctan2(-d[1], d[0]))))
+        z = _surface_depth(depth_m, (x1 + x2) / 2, (y1 + y2) / 2)
+        width_m = pixels_to_metres(steps[k] + 1.0, angle, z, intr.fx, intr.fy)
+        clearance = rng.uniform(*cfg.clearance_m)
+        opening = width_m + clearance
         if opening > cfg.max_opening_m:
             continue
-        angle = float(wrap_angle(float(np.arctan2(-d[1], d[0]))))
-        grasps.append(ImageGrasp(float(u), float(v), angle, float(opening), z, "antipodal"))
+        shift_px = metres_to_pixels(rng.uniform(-1, 1) * cfg.centre_shift * clearance / 2, angle, z, intr.fx, intr.fy)
+        u, v = (x1 + x2) / 2 + shift_px * d[0], (y1 + y2) / 2 + shift_px * d[1]
+        grasps.append(ImageGrasp(float(u), float(v), angle, float(opening), z, "antipodal", float(width_m)))
     return grasps
 
 

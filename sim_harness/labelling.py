@@ -96,6 +96,8 @@ def perturb(tcp: Pose, rng: np.random.Generator, shift_m: float = 0.002, turn_de
 class Labels:
     grasps: list[ImageGrasp]
     success: list[bool]
+    contact_opening_m: list[float]  # jaw opening after closing: the chord the pads met (positives' width label)
+    poses: list[Pose]
     retest_positive: list[bool]  # outcome of perturbed re-tests of a sample of positives
     retest_negative: list[bool]
 
@@ -105,10 +107,12 @@ def label_grasps(physics: Physics, gripper: Gripper, state: int, grasps: Sequenc
                  cfg: TrialConfig = TrialConfig()) -> Labels:
     """Executes every candidate, then re-tests up to `retests` positives and negatives under perturbation."""
     poses = [grasp_pose(g, intr, T_base_camera, cfg) for g in grasps]
-    success = []
+    success, openings = [], []
     for grasp, pose in zip(grasps, poses, strict=True):
         physics.restore_state(state)
-        success.append(execute_grasp(physics, gripper, pose, grasp.opening_m, bodies, cfg).success)
+        result = execute_grasp(physics, gripper, pose, grasp.opening_m, bodies, cfg)
+        success.append(result.success)
+        openings.append(result.opening_m)
     retest = {}
     for outcome in (True, False):
         chosen = [i for i, s in enumerate(success) if s == outcome]
@@ -119,4 +123,4 @@ def label_grasps(physics: Physics, gripper: Gripper, state: int, grasps: Sequenc
             held.append(execute_grasp(physics, gripper, perturb(poses[i], rng), grasps[i].opening_m, bodies,
                                       cfg).success)
         retest[outcome] = held
-    return Labels(list(grasps), success, retest[True], retest[False])
+    return Labels(list(grasps), success, openings, poses, retest[True], retest[False])

@@ -4,7 +4,8 @@ Per image `pcdXXXX`: `pcdXXXXr.png` (RGB), `pcdXXXXd.tiff` (float32 metres) or, 
 absent, the point cloud `pcdXXXX.txt` (PCD v0.7 ascii), and `pcdXXXXcpos.txt` / `pcdXXXXcneg.txt`
 (4 "x y" lines per rectangle). Published Cornell puts them in folders 01..10; any folder depth is
 accepted. The generator adds `pcdXXXXmeta.json` ("intrinsics", "T_base_camera", "height_m",
-"object_ids", first = the main object, used for object-wise splits); its other extras
+"object_ids", first = the main object, used for object-wise splits; "positive_width_m", each positive's jaw
+opening at contact in cpos order, the metric width label); its other extras
 (`pcdXXXXd_clean.tiff`, `pcdXXXXmask.png`) are not inputs and are ignored by the strict names below.
 """
 from __future__ import annotations
@@ -47,15 +48,22 @@ def load_cornell(root: str | Path) -> list[GraspSample]:
             depth_path, reader = pcd_path, partial(depth_from_pcd_cached, rgb_path=rgb_path)
         else:
             raise DatasetFormatError(f"{rgb_path}: neither {tiff_path.name} nor {pcd_path.name} exists")
+        positives = tuple(read_rectangles(pos_path))
+        widths = meta.get("positive_width_m")
+        if widths is not None and len(widths) != len(positives):
+            raise DatasetFormatError(f"{meta_path}: positive_width_m has {len(widths)} widths for "
+                                     f"{len(positives)} rectangles in {pos_path.name}")
         samples.append(GraspSample(
             image_id=stem.relative_to(root).as_posix(),
             object_id=str(object_ids[0]) if object_ids else None,
             rgb_path=rgb_path,
             depth_path=depth_path,
-            positives=tuple(read_rectangles(pos_path)),
+            positives=positives,
             negatives=tuple(read_rectangles(neg_path)) if neg_path.exists() else (),
             meta=meta,
             depth_reader=reader,
+            positive_widths_m=None if widths is None else tuple(float(w) for w in widths),
+            mask_path=mask_path if (mask_path := Path(f"{stem}mask.png")).exists() else None,
         ))
     return samples
 

@@ -31,6 +31,17 @@ class GraspSample:
     positives: tuple[GraspRectangle, ...]
     negatives: tuple[GraspRectangle, ...] = ()
     meta: dict[str, Any] = field(default_factory=dict)
+    positive_widths_m: tuple[float, ...] | None = None  # jaw opening at contact per positive, when the data has it
+    mask_path: Path | None = None  # objects' silhouettes (non-zero), when the data has them
+
+    def load_mask(self) -> np.ndarray | None:
+        """H x W bool, True on objects; None when the dataset has no masks."""
+        if self.mask_path is None:
+            return None
+        mask = cv2.imread(str(self.mask_path), cv2.IMREAD_UNCHANGED)
+        if mask is None:
+            raise DatasetFormatError(f"{self.mask_path}: cannot read mask")
+        return mask > 0
     depth_reader: Callable[[Path], np.ndarray] | None = None
 
     def load_rgb(self) -> np.ndarray:
@@ -39,6 +50,13 @@ class GraspSample:
         if image is None:
             raise DatasetFormatError(f"{self.rgb_path}: cannot read image")
         return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+    def focal_px(self) -> float:
+        """Mean focal length of the camera that took the image (needed by the metric view)."""
+        intrinsics = self.meta.get("intrinsics")
+        if not intrinsics:
+            raise DatasetFormatError(f"{self.image_id}: the metric view needs the camera's intrinsics (meta.json)")
+        return (float(intrinsics["fx"]) + float(intrinsics["fy"])) / 2
 
     def load_depth_m(self) -> np.ndarray:
         """H x W float32 metres; 0 / NaN mark missing readings, left for the shared inpainting."""

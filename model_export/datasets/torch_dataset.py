@@ -12,16 +12,18 @@ from torch.utils.data import Dataset
 from model_export.augment import AugmentConfig, random_affine
 from model_export.datasets.sample import GraspSample
 from model_export.example import make_example, target_maps
+from service.postprocess import PostprocessConfig
 from service.preprocess import Crop, PreprocessConfig
 
 
 class GraspDataset(Dataset):
-    def __init__(self, samples: list[GraspSample], mode: str, cfg: PreprocessConfig, width_scale_px: float,
-                 augment: AugmentConfig | None = None, seed: int = 0) -> None:
+    def __init__(self, samples: list[GraspSample], mode: str, cfg: PreprocessConfig, post: PostprocessConfig,
+                 augment: AugmentConfig | None = None, seed: int = 0, unlabelled_weight: float = 1.0) -> None:
         self.samples = samples
         self.mode = mode
         self.cfg = cfg
-        self.width_scale_px = width_scale_px
+        self.post = post
+        self.unlabelled_weight = unlabelled_weight
         self.augment = augment
         self.seed = seed
         self.epoch = 0
@@ -41,5 +43,7 @@ class GraspDataset(Dataset):
             def matrix_fn(crop: Crop) -> np.ndarray:
                 return random_affine(rng, augment, crop)
 
-        example = make_example(self.samples[index], self.mode, self.cfg, matrix_fn)
-        return torch.from_numpy(example.input), torch.from_numpy(target_maps(example, self.width_scale_px))
+        example = make_example(self.samples[index], self.mode, self.cfg, matrix_fn,
+                               with_objects=self.unlabelled_weight != 1.0)
+        targets = target_maps(example, self.post, self.unlabelled_weight)
+        return torch.from_numpy(example.input), torch.from_numpy(targets)

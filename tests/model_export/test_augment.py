@@ -33,12 +33,12 @@ def one_grasp_sample(tmp_path, writers):
 
 @pytest.mark.parametrize("angle, zoom, shift", AFFINES)
 def test_decoding_the_augmented_labels_gives_the_transformed_rectangle(one_grasp_sample, angle, zoom, shift):
-    crop = choose_crop(120, 160, PRE)
+    crop = choose_crop(np.zeros((120, 160), np.float32), PRE, 474.0)
     centre = (crop.x0 + (crop.size - 1) / 2, crop.y0 + (crop.size - 1) / 2)
     matrix = affine_about(centre, angle, zoom, shift)
     example = make_example(one_grasp_sample, "rgbd", PRE, lambda c: matrix)
     expected = one_grasp_sample.positives[0].transformed(matrix).mapped(crop.frame_to_model)
-    (grasp,) = decode_grasps(*target_maps(example, POST.width_scale_px), POST, top_k=1)
+    (grasp,) = decode_grasps(*target_maps(example, POST)[:4], POST, top_k=1)
     u, v = expected.centre
     assert math.hypot(grasp.u - u, grasp.v - v) <= 1.5
     assert angle_difference(grasp.angle, expected.angle) < math.radians(2)
@@ -53,7 +53,7 @@ def test_augmented_depth_and_colour_stay_under_the_transformed_box(tmp_path, wri
     scene = writers.box_scene(np.random.default_rng(2))
     writers.write_cornell(tmp_path, 1, seed=2)
     sample = load_dataset(tmp_path)[0]
-    crop = choose_crop(120, 160, PRE)
+    crop = choose_crop(np.zeros((120, 160), np.float32), PRE, 474.0)
     centre = (crop.x0 + (crop.size - 1) / 2, crop.y0 + (crop.size - 1) / 2)
     matrix = affine_about(centre, angle, zoom, shift)
     example = make_example(sample, "rgbd", PRE, lambda c: matrix)
@@ -66,7 +66,7 @@ def test_augmented_depth_and_colour_stay_under_the_transformed_box(tmp_path, wri
 
 
 def test_random_affines_are_reproducible_and_cover_any_rotation():
-    crop = choose_crop(120, 160, PRE)
+    crop = choose_crop(np.zeros((120, 160), np.float32), PRE, 474.0)
     cfg = AugmentConfig()
     a = [random_affine(np.random.default_rng([0, 1, i]), cfg, crop) for i in range(200)]
     b = [random_affine(np.random.default_rng([0, 1, i]), cfg, crop) for i in range(200)]

@@ -94,7 +94,7 @@ def test_onnx_export_has_the_pipeline_io_and_matches_torch(arch, tmp_path):
 @pytest.mark.parametrize("arch", BASELINES)
 def test_a_trained_baseline_exports_with_its_arch_in_the_manifest(arch, writers, tmp_path):
     data, run = tmp_path / "data", tmp_path / "run"
-    writers.write_cornell(data, 4)
+    writers.write_cornell(data, 4, meta=True)
     train(TrainConfig(data=str(data), mode="depth", out=str(run), epochs=1, batch_size=2, input_size=64, arch=arch))
     manifest = export(run / "best.pt", tmp_path / f"{arch}.onnx")
     assert Manifest.load(tmp_path / f"{arch}.json").arch == manifest.arch == arch

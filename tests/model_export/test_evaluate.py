@@ -23,7 +23,7 @@ def samples(tmp_path, writers):
 
 def oracle(samples, transform=None):
     """A predictor that returns each image's own target maps (optionally spoiled)."""
-    maps = iter([target_maps(make_example(s, "rgbd", PRE), POST.width_scale_px) for s in samples])
+    maps = iter([target_maps(make_example(s, "rgbd", PRE), POST) for s in samples])
 
     def predict(x):
         batch = np.stack([next(maps) for _ in range(len(x))])

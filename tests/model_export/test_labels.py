@@ -9,7 +9,7 @@ from model_export.labels import grasp_maps, polygon_mask
 
 def test_q_covers_only_the_middle_third_along_the_opening():
     r = GraspRectangle.from_grasp(50, 50, 0.0, 60, 12)  # opening along u from 20 to 80
-    q, _, _, _ = grasp_maps([r], 100)
+    q = grasp_maps([r], [0.4], [], 100).q
     rows, cols = np.nonzero(q)
     assert cols.min() == 40 and cols.max() == 60  # middle third: u in [40, 60]
     assert rows.min() == 44 and rows.max() == 56  # full jaw: v in [44, 56]
@@ -19,16 +19,16 @@ def test_q_covers_only_the_middle_third_along_the_opening():
 def test_angle_and_width_are_painted_on_the_q_pixels_only():
     angle = 0.6
     r = GraspRectangle.from_grasp(50, 50, angle, 75, 20)
-    q, cos2, sin2, width = grasp_maps([r], 100)
-    on = q > 0
-    assert np.allclose(cos2[on], math.cos(2 * angle)) and np.allclose(sin2[on], math.sin(2 * angle))
-    assert np.allclose(width[on], 0.5)
-    assert not cos2[~on].any() and not sin2[~on].any() and not width[~on].any()
+    t = grasp_maps([r], [0.5], [], 100)
+    on = t.q > 0
+    assert np.allclose(t.cos2[on], math.cos(2 * angle)) and np.allclose(t.sin2[on], math.sin(2 * angle))
+    assert np.allclose(t.width[on], 0.5)
+    assert not t.cos2[~on].any() and not t.sin2[~on].any() and not t.width[~on].any()
 
 
-def test_width_is_clipped_to_150_px_before_scaling():
-    q, _, _, width = grasp_maps([GraspRectangle.from_grasp(100, 100, 0.0, 240, 10)], 200)
-    assert width[q > 0].max() == pytest.approx(1.0)
+def test_width_is_clipped_to_the_width_maps_range():
+    t = grasp_maps([GraspRectangle.from_grasp(100, 100, 0.0, 240, 10)], [1.6], [], 200)
+    assert t.width[t.q > 0].max() == pytest.approx(1.0)
 
 
 def test_mask_area_matches_the_rectangle_area():
@@ -36,8 +36,24 @@ def test_mask_area_matches_the_rectangle_area():
     assert polygon_mask(r, 128).sum() == pytest.approx(r.area(), rel=0.1)
 
 
-def test_later_rectangles_overwrite_earlier_ones():
+def test_a_later_positive_never_overwrites_an_earlier_ones_width_or_angle():
     a = GraspRectangle.from_grasp(50, 50, 0.0, 60, 20)
     b = GraspRectangle.from_grasp(50, 50, 1.0, 60, 20)
-    _, cos2, _, _ = grasp_maps([a, b], 100)
-    assert cos2[50, 50] == pytest.approx(math.cos(2.0))
+    t = grasp_maps([a, b], [0.3, 0.8], [], 100)
+    assert t.cos2[50, 50] == pytest.approx(1.0) and t.width[50, 50] == pytest.approx(0.3)
+    only_b = polygon_mask(b.middle_third(), 100) & ~polygon_mask(a.middle_third(), 100)
+    assert only_b.any() and np.allclose(t.width[only_b], 0.8)  # b's pixels beyond a's middle third are b's
+
+
+def test_negatives_are_explicit_zeros_and_untested_pixels_near_objects_weigh_less():
+    positive = GraspRectangle.from_grasp(30, 50, 0.0, 30, 10)
+    negative = GraspRectangle.from_grasp(70, 50, 0.0, 30, 10)
+    near = np.zeros((100, 100), bool)
+    near[30:70, 10:90] = True
+    t = grasp_maps([positive], [0.4], [negative], 100, near, unlabelled_weight=0.1)
+    assert t.q[50, 30] == 1 and t.weight[50, 30] == 1  # tested and held
+    assert t.q[50, 70] == 0 and t.weight[50, 70] == 1  # tested and failed: a certain zero
+    assert t.q[35, 50] == 0 and t.weight[35, 50] == pytest.approx(0.1)  # untested, beside the object
+    assert t.q[90, 90] == 0 and t.weight[90, 90] == 1  # bare table far from any object: a certain zero
+    everywhere = grasp_maps([positive], [0.4], [negative], 100, None, unlabelled_weight=0.1)
+    assert everywhere.weight[90, 90] == pytest.approx(0.1)  # no mask: every untested pixel is uncertain

@@ -11,12 +11,13 @@ from model_export.datasets import load_dataset
 from model_export.datasets.torch_dataset import GraspDataset
 from model_export.network import build_network
 from model_export.train import COSINE_FLOOR, TrainConfig, learning_rate, map_losses, train
+from service.postprocess import PostprocessConfig
 from service.preprocess import PreprocessConfig
 
 
 def test_overfitting_one_fixed_batch_cuts_the_q_loss_five_fold(tmp_path, writers):
-    writers.write_cornell(tmp_path, 2)
-    dataset = GraspDataset(load_dataset(tmp_path), "rgbd", PreprocessConfig(input_size=64), 150.0)
+    writers.write_cornell(tmp_path, 2, meta=True)
+    dataset = GraspDataset(load_dataset(tmp_path), "rgbd", PreprocessConfig(input_size=64), PostprocessConfig())
     x, y = (torch.stack(t) for t in zip(dataset[0], dataset[1], strict=True))
     torch.manual_seed(0)
     model = build_network("ugnet_v2", 4)
@@ -51,7 +52,7 @@ def test_one_epoch_writes_checkpoints_metrics_and_curves_then_resumes(trained_ru
 @pytest.mark.parametrize("schedule", ["constant", "cosine"])
 def test_a_run_resumed_mid_epoch_matches_the_uninterrupted_run(tmp_path, writers, schedule):
     data = tmp_path / "data"
-    writers.write_cornell(data, 8)
+    writers.write_cornell(data, 8, meta=True)
     common = dict(data=str(data), mode="depth", epochs=1, batch_size=2, input_size=32, seed=4, lr_schedule=schedule)
     train(TrainConfig(out=str(tmp_path / "straight"), **common))
     train(TrainConfig(out=str(tmp_path / "split"), max_steps=1, **common))
@@ -78,11 +79,12 @@ def test_resume_refuses_a_different_mode(trained_run):
 
 
 def test_training_targets_follow_the_augmented_image(tmp_path, writers):
-    writers.write_cornell(tmp_path, 1)
+    writers.write_cornell(tmp_path, 1, meta=True)
     samples = load_dataset(tmp_path)
     from model_export.augment import AugmentConfig
 
-    dataset = GraspDataset(samples, "depth", PreprocessConfig(input_size=64), 150.0, AugmentConfig(), seed=1)
+    dataset = GraspDataset(samples, "depth", PreprocessConfig(input_size=64), PostprocessConfig(), AugmentConfig(),
+                           seed=1)
     first = dataset[0]
     assert all(torch.equal(a, b) for a, b in zip(first, dataset[0], strict=True))  # seeded per (epoch, index)
     dataset.set_epoch(1)
@@ -92,7 +94,7 @@ def test_training_targets_follow_the_augmented_image(tmp_path, writers):
 
 def test_rerunning_a_run_that_reached_max_steps_changes_nothing(tmp_path, writers):
     data = tmp_path / "data"
-    writers.write_cornell(data, 8)
+    writers.write_cornell(data, 8, meta=True)
     cfg = TrainConfig(data=str(data), mode="depth", out=str(tmp_path / "run"), epochs=3, batch_size=2,
                       input_size=32, seed=4, max_steps=2)
     train(cfg)
@@ -106,7 +108,7 @@ def test_rerunning_a_run_that_reached_max_steps_changes_nothing(tmp_path, writer
 @pytest.mark.parametrize(("max_steps", "complete"), [(2, False), (None, True)])
 def test_a_validation_step_at_the_stop_or_epoch_end_is_recorded_once(tmp_path, writers, max_steps, complete):
     data = tmp_path / "data"
-    writers.write_cornell(data, 8)  # 6 training images at batch 2: 3 steps an epoch
+    writers.write_cornell(data, 8, meta=True)  # 6 training images at batch 2: 3 steps an epoch
     steps = max_steps or 3
     train(TrainConfig(data=str(data), mode="depth", out=str(tmp_path / "run"), epochs=1, batch_size=2,
                       input_size=32, seed=4, max_steps=max_steps, val_every=steps))

@@ -30,7 +30,7 @@ def camera_pose(tilt_deg: float, height: float) -> np.ndarray:
 def known_grasp(T: np.ndarray, model_rc: tuple[int, int], depth: float, yaw_hint: float, width_m: float):
     """A 3-D grasp centred on a model-pixel (so the map peak is exact) with its closing axis normal to the
     optical axis; returns the grasp and how it appears in the frame (pixel centre, angle, width_px)."""
-    crop = choose_crop(H, W, PreprocessConfig())
+    crop = choose_crop(np.zeros((H, W), np.float32), PreprocessConfig(), 474.0)
     u, v = crop.model_to_frame(model_rc[1], model_rc[0])
     p_cam = CAM.deproject(u, v, depth)
     R, t = T[:3, :3], T[:3, 3]

@@ -26,7 +26,7 @@ def frame(h: int = 480, w: int = 640) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_default_crop_is_the_centred_square_of_the_short_side():
-    crop = choose_crop(480, 640, CFG)
+    crop = choose_crop(np.zeros((480, 640), np.float32), CFG, 474.0)
     assert (crop.x0, crop.y0, crop.size, crop.out_size) == (80, 0, 480, 304)
 
 
@@ -40,7 +40,7 @@ def test_crop_maps_pixel_centres_both_ways():
 
 
 def test_roi_crop_is_square_and_inside_frame():
-    crop = choose_crop(480, 640, CFG, roi=(600, 400, 40, 80))
+    crop = choose_crop(np.zeros((480, 640), np.float32), CFG, 474.0, roi=(600, 400, 40, 80))
     assert crop.size == 80
     assert crop.x0 + crop.size <= 640 and crop.y0 + crop.size <= 480
 
@@ -48,7 +48,7 @@ def test_roi_crop_is_square_and_inside_frame():
 @pytest.mark.parametrize("roi", [(-1, 0, 10, 10), (630, 0, 20, 10), (0, 0, 0, 10), (0, 470, 10, 20)])
 def test_roi_outside_frame_is_rejected(roi):
     with pytest.raises(ValueError, match="roi"):
-        choose_crop(480, 640, CFG, roi=roi)
+        choose_crop(np.zeros((480, 640), np.float32), CFG, 474.0, roi=roi)
 
 
 def test_inpaint_fills_holes_with_neighbouring_depth():
@@ -63,7 +63,8 @@ def test_inpaint_fills_holes_with_neighbouring_depth():
 
 def test_all_invalid_depth_raises():
     with pytest.raises(NoValidDepth):
-        preprocess(np.zeros((480, 640), np.float32), None, "depth", CFG, choose_crop(480, 640, CFG))
+        preprocess(np.zeros((480, 640), np.float32), None, "depth", CFG,
+                   choose_crop(np.zeros((480, 640), np.float32), CFG, 474.0))
 
 
 def test_normalise_is_min_max_to_unit_range():
@@ -75,7 +76,7 @@ def test_normalise_is_min_max_to_unit_range():
 @pytest.mark.parametrize("mode,channels", [("depth", 1), ("grey_depth", 2), ("rgbd", 4)])
 def test_channels_are_stacked_by_mode(mode, channels):
     depth, rgb = frame()
-    x = preprocess(depth, rgb, mode, CFG, choose_crop(480, 640, CFG))
+    x = preprocess(depth, rgb, mode, CFG, choose_crop(np.zeros((480, 640), np.float32), CFG, 474.0))
     assert x.shape == (channels, 304, 304) and x.dtype == np.float32
     assert 0.0 <= x.min() and x.max() <= 1.0
     if mode == "rgbd":
@@ -85,7 +86,7 @@ def test_channels_are_stacked_by_mode(mode, channels):
 
 def test_object_is_nearer_than_table_after_normalisation():
     depth, rgb = frame()
-    crop = choose_crop(480, 640, CFG)
+    crop = choose_crop(np.zeros((480, 640), np.float32), CFG, 474.0)
     x = preprocess(depth, rgb, "depth", CFG, crop)[0]
     u, v = (int(round(a)) for a in crop.frame_to_model(320, 230))
     assert x[v, u] < x[5, 5]
@@ -93,7 +94,7 @@ def test_object_is_nearer_than_table_after_normalisation():
 
 def test_holes_do_not_change_the_result_much():
     depth, rgb = frame()
-    crop = choose_crop(480, 640, CFG)
+    crop = choose_crop(np.zeros((480, 640), np.float32), CFG, 474.0)
     clean = preprocess(depth, rgb, "depth", CFG, crop)
     holed = depth.copy()
     holed[np.random.default_rng(0).random(holed.shape) < 0.05] = 0
@@ -104,7 +105,7 @@ def test_holes_do_not_change_the_result_much():
 def test_missing_rgb_for_colour_mode_is_an_error():
     depth, _ = frame()
     with pytest.raises(ValueError, match="rgb"):
-        preprocess(depth, None, "rgbd", CFG, choose_crop(480, 640, CFG))
+        preprocess(depth, None, "rgbd", CFG, choose_crop(np.zeros((480, 640), np.float32), CFG, 474.0))
 
 
 def test_flat_table_noise_is_not_stretched_to_full_range():
