@@ -1,7 +1,9 @@
-"""The one error shape of the API: {"error": {"code", "message", "field"}} with the status that fits.
+"""The error shape of the API: {"error": {"code", "message", "field"}} with the status that fits.
 
 Bad input is always a 4xx naming the offending field; only a bug in the service may produce a 500, and the
-generic handler still answers in this shape so clients parse one format.
+generic handler still answers in this shape so clients parse one format. The Open Inference Protocol's routes
+(/v2...) answer in the shape that protocol fixes, {"error": "<message>"} with the field named in the message,
+because its clients (tritonclient, the KServe SDK) read `error` as a string.
 """
 
 from __future__ import annotations
@@ -51,12 +53,17 @@ def body_timeout(message: str) -> ApiError:
     return ApiError(408, "body_timeout", message, "body")
 
 
-def error_body(code: str, message: str, field: str | None = None) -> dict:
+def error_body(code: str, message: str, field: str | None = None, path: str = "") -> dict:
+    if path == "/v2" or path.startswith("/v2/"):
+        return {"error": f"{field}: {message}" if field else message}
     return {"error": {"code": code, "message": message, "field": field}}
 
 
-def error_response(status: int, code: str, message: str, field: str | None = None, headers=None) -> JSONResponse:
-    return JSONResponse(error_body(code, message, field), status_code=status, headers=headers)
+def error_response(
+    request: Request, status: int, code: str, message: str, field: str | None = None, headers=None
+) -> JSONResponse:
+    body = error_body(code, message, field, request.scope["path"])
+    return JSONResponse(body, status_code=status, headers=headers)
 
 
 def loc_to_field(loc: tuple | list) -> str | None:
@@ -77,22 +84,22 @@ def validation_error(exc_errors: list[dict], prefix: str = "") -> ApiError:
 def install_error_handlers(app: FastAPI, on_reject: Callable[[str], None]) -> None:
     """JSON error handlers; on_reject(code) counts every refused request by reason."""
 
-    async def on_api_error(_: Request, exc: ApiError) -> JSONResponse:
+    async def on_api_error(request: Request, exc: ApiError) -> JSONResponse:
         on_reject(exc.code)
-        return error_response(exc.status, exc.code, exc.message, exc.field, exc.headers)
+        return error_response(request, exc.status, exc.code, exc.message, exc.field, exc.headers)
 
-    async def on_validation(_: Request, exc: RequestValidationError) -> JSONResponse:
+    async def on_validation(request: Request, exc: RequestValidationError) -> JSONResponse:
         err = validation_error(list(exc.errors()))
         on_reject(err.code)
-        return error_response(err.status, err.code, err.message, err.field)
+        return error_response(request, err.status, err.code, err.message, err.field)
 
-    async def on_http(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+    async def on_http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "http_error")
-        return error_response(exc.status_code, code, str(exc.detail), None, getattr(exc, "headers", None))
+        return error_response(request, exc.status_code, code, str(exc.detail), None, getattr(exc, "headers", None))
 
-    async def on_crash(_: Request, exc: Exception) -> JSONResponse:
+    async def on_crash(request: Request, exc: Exception) -> JSONResponse:
         log.exception("unhandled error", exc_info=exc)
-        return error_response(500, "internal", "internal error")
+        return error_response(request, 500, "internal", "internal error")
 
     app.add_exception_handler(ApiError, on_api_error)
     app.add_exception_handler(RequestValidationError, on_validation)

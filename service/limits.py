@@ -26,9 +26,9 @@ INFERENCE_PATHS = re.compile(r"^(/grasp|/v1/grasp|/v2/models/[^/]+(/versions/[^/
 
 
 async def send_error(
-    send: Send, status: int, code: str, message: str, field: str | None = None, headers: Iterable = ()
+    scope: Scope, send: Send, status: int, code: str, message: str, field: str | None = None, headers: Iterable = ()
 ) -> None:
-    body = json.dumps(error_body(code, message, field)).encode()
+    body = json.dumps(error_body(code, message, field, scope["path"])).encode()
     raw_headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
     raw_headers += [(k.encode(), v.encode()) for k, v in headers]
     await send({"type": "http.response.start", "status": status, "headers": raw_headers})
@@ -53,7 +53,7 @@ class BodyLimit:
         declared = header(scope, b"content-length")
         if declared is not None and declared.isdigit() and int(declared) > self.max_bytes:
             self.on_reject("body_too_large")
-            await send_error(send, 413, "too_large", f"body exceeds {self.max_bytes} bytes", "body")
+            await send_error(scope, send, 413, "too_large", f"body exceeds {self.max_bytes} bytes", "body")
             return
         received, complete = 0, False
         loop = asyncio.get_running_loop()
@@ -93,7 +93,7 @@ class ConcurrencyLimit:
         if self.in_flight >= self.max_in_flight:
             self.on_reject("overloaded")
             await send_error(
-                send, 503, "overloaded", f"{self.in_flight} requests in flight; retry later", None,
+                scope, send, 503, "overloaded", f"{self.in_flight} requests in flight; retry later", None,
                 [("retry-after", str(self.retry_after_s))],
             )
             return
@@ -122,7 +122,7 @@ class ApiKey:
         if not hmac.compare_digest(self._presented(scope), self.key):
             self.on_reject("unauthorized")
             await send_error(
-                send, 401, "unauthorized", "missing or wrong API key (X-API-Key or Authorization: Bearer)", None,
+                scope, send, 401, "unauthorized", "missing or wrong API key (X-API-Key or Authorization: Bearer)", None,
                 [("www-authenticate", "Bearer")],
             )
             return

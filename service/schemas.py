@@ -259,11 +259,28 @@ class ModelList(BaseModel):
     models: list[ModelInfo]
 
 
+class V2Error(BaseModel):
+    """The Open Inference Protocol's error object: its clients read `error` as a string."""
+
+    error: str
+
+
+class V2ServerMetadata(BaseModel):
+    name: str
+    version: str
+    extensions: list[str]
+
+
 class V2Live(BaseModel):
     live: bool
 
 
 class V2Ready(BaseModel):
+    ready: bool
+
+
+class V2ModelReady(BaseModel):
+    name: str
     ready: bool
 
 
@@ -281,19 +298,36 @@ class V2ModelMetadata(BaseModel):
     outputs: list[V2TensorMeta]
 
 
+class V2TensorParameters(BaseModel):
+    binary_data_size: int | None = Field(
+        None, ge=0, description="bytes of this tensor in the binary part of the body (binary tensor data extension)"
+    )
+
+
 class V2Tensor(BaseModel):
     name: str
     shape: Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=1, max_length=8)]
     datatype: str
-    data: list[Finite] = Field(description="flattened row-major values")
+    parameters: V2TensorParameters | None = None
+    data: list[Finite] | None = Field(None, description="flattened row-major values; absent when sent in binary")
+
+
+class V2OutputParameters(BaseModel):
+    binary_data: bool | None = Field(None, description="return this output in the binary part of the response")
 
 
 class V2RequestedOutput(BaseModel):
     name: str
+    parameters: V2OutputParameters | None = None
+
+
+class V2RequestParameters(BaseModel):
+    binary_data_output: bool = Field(False, description="default of `binary_data` for every output")
 
 
 class V2InferRequest(BaseModel):
     id: str | None = None
+    parameters: V2RequestParameters | None = None
     inputs: Annotated[list[V2Tensor], Field(min_length=1, max_length=1)]
     outputs: list[V2RequestedOutput] | None = None
 

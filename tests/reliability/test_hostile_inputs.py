@@ -302,7 +302,8 @@ def test_every_hostile_input_gets_its_status_and_the_server_survives(live, cases
             wrong[name] = (r.status_code, expected, r.text[:200])
         else:
             answer = strict_json(r.content)
-            assert r.status_code == 200 or answer["error"]["code"], name
+            error = answer.get("error")  # the Open Inference Protocol's routes answer {"error": "<message>"}
+            assert r.status_code == 200 or (error if path.startswith("/v2/") else error["code"]), name
         assert elapsed < 10, f"{name} took {elapsed:.1f} s"
         assert live.alive(), f"server died on {name}"
     assert not wrong, json.dumps(wrong, indent=1)
