@@ -4,6 +4,7 @@ declared status, media type or schema.
 
 Runs over real HTTP against `python -m service`, so uvicorn's parsing and the middleware stack are fuzzed too,
 which an in-process ASGI test cannot reach. Failures are collected, not raised, so one run reports them all.
+Half the cases of the /v2 operations name a served model: a generated name stops at 404 before the body is read.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import math
 from collections import Counter
 from collections.abc import Callable
 
+import httpx
 import hypothesis
 import schemathesis
 from hypothesis import HealthCheck, given
@@ -24,6 +26,21 @@ from schemathesis.specs.openapi.checks import (
 )
 
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
+
+
+def aim(case, served: list[tuple[str, str]], index: int) -> None:
+    """Every other case with a model in its path gets a served model's name and version instead of generated ones,
+    so the fuzz reaches the body parsers behind the lookup."""
+    params = case.path_parameters or {}
+    if served and index % 2 == 0 and "name" in params:
+        params["name"], version = served[index // 2 % len(served)]
+        if "version" in params:
+            params["version"] = version
+
+
+def served_models(url: str) -> list[tuple[str, str]]:
+    models = httpx.get(url + "/v1/models", timeout=30).json()["models"]
+    return [(m["name"], m["version"]) for m in models]
 
 
 def plan_label(operation, media_type: str | None, mode: GenerationMode) -> str:
@@ -42,6 +59,7 @@ def fuzz(url: str, cases: int, seed: int = 0, progress: Callable[[int], None] | 
     # operations with neither body nor parameters have one distinct request; the budget goes to the others
     rich = [p for p in plans if p[0].body or p[0].path_parameters or p[0].query]
     per_plan = math.ceil((cases - (len(plans) - len(rich))) / max(len(rich), 1))
+    served = served_models(url)
     statuses: Counter[str] = Counter()
     by_operation: Counter[str] = Counter()
     failures: list[dict] = []
@@ -59,6 +77,7 @@ def fuzz(url: str, cases: int, seed: int = 0, progress: Callable[[int], None] | 
         @settings
         @given(case=operation.as_strategy(generation_mode=mode, **kwargs))
         def call(case) -> None:
+            aim(case, served, sum(statuses.values()))
             response = case.call(base_url=url, timeout=60)
             statuses[str(response.status_code)] += 1
             by_operation[label] += 1
