@@ -80,7 +80,7 @@ def test_ort_tuning_reports_a_recommendation_and_the_memory_ratchet(model_dir: P
 
 
 def test_every_subcommand_has_help_naming_its_options(capsys: pytest.CaptureFixture) -> None:
-    for name in ("stages", "ladder", "flops", "locust", "ort-tuning", "all"):
+    for name in ("stages", "ladder", "flops", "locust", "ort-tuning", "oip", "all"):
         with pytest.raises(SystemExit):
             build_parser().parse_args([name, "--help"])
         assert "--models" in capsys.readouterr().out
@@ -92,3 +92,11 @@ def test_a_gain_seen_in_only_one_half_of_the_rounds_is_not_a_recommendation() ->
     service = [1.0] * 10
     assert wins_both_halves([0.8] * 10, service, noise=0.05)
     assert not wins_both_halves([0.5] * 5 + [1.0] * 5, service, noise=0.05)
+
+
+def test_oip_times_json_and_binary_tritonclient_requests(model_dir: Path, tmp_path: Path) -> None:
+    result = run_bench("oip", model_dir, tmp_path)
+    assert set(result["encodings"]) == {"json", "binary"} and result["input_shape"] == [1, 4, 304, 304]
+    assert all(e["client"]["n"] >= 5 for e in result["encodings"].values())
+    assert result["encodings"]["binary"]["request_bytes"] < result["encodings"]["json"]["request_bytes"]
+    assert result["raw_session_run"]["n"] >= 5 and result["json_p50_over_binary_p50"] > 0
