@@ -62,7 +62,8 @@ def build_repository(models_dir: Path, out: Path, max_batch_size: int = 8, insta
     for manifest_path in sorted(models_dir.glob("*.json")):
         manifest = Manifest.load(manifest_path)
         onnx_path = manifest.verify(manifest_path)
-        name = f"ugnet_{manifest.mode}" if manifest.arch == "ugnet_v2" else manifest.name
+        variant = manifest.training.get("variant")  # int8 / fp16 keep their own name beside the fp32 original
+        name = f"ugnet_{manifest.mode}" if manifest.arch == "ugnet_v2" and variant is None else manifest.name
         version_dir = out / name / "1"
         version_dir.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(onnx_path, version_dir / "model.onnx")

@@ -1,5 +1,6 @@
 """The Triton repository serves exactly the shipped graph: names, dtypes and shapes come from the ONNX file."""
 
+import json
 import re
 from pathlib import Path
 
@@ -45,3 +46,17 @@ def test_a_model_that_does_not_match_its_manifest_is_refused(models, tmp_path):
     (models / "ugnet_depth.onnx").write_bytes(b"not the exported graph")
     with pytest.raises(ManifestError, match="sha256"):
         build_repository(models, tmp_path / "repo")
+
+
+def test_a_variant_is_served_beside_its_original_not_over_it(models, tmp_path):
+    build_model(models, "ugnet_rgbd_int8", "rgbd", size=32)
+    for name, variant in (("ugnet_rgbd", None), ("ugnet_rgbd_int8", "int8")):
+        path = models / f"{name}.json"
+        manifest = json.loads(path.read_text())
+        manifest["arch"] = "ugnet_v2"
+        manifest["training"] = {**manifest["training"], **({"variant": variant} if variant else {})}
+        path.write_text(json.dumps(manifest))
+    out = tmp_path / "repo"
+    configs = build_repository(models, out)
+    assert sorted(c.parent.name for c in configs) == ["ugnet_depth", "ugnet_rgbd", "ugnet_rgbd_int8"]
+    assert sha256_file(out / "ugnet_rgbd" / "1" / "model.onnx") == sha256_file(models / "ugnet_rgbd.onnx")
