@@ -3,7 +3,9 @@ in the protocol's {"error": "<message>"} shape. tritonclient itself: test_kserve
 
 from __future__ import annotations
 
+import asyncio
 import json
+import threading
 
 import hypothesis
 import numpy as np
@@ -176,6 +178,47 @@ def test_binary_framing_fuzz_finds_no_5xx(client, batch, value, default, outputs
         assert split_response(r)[0]["outputs"]
     else:
         assert r.json()["outputs"]
+
+
+def test_the_limits_of_grasp_hold_and_answer_in_the_protocols_shape(model_dir, kit):
+    x = np.zeros((1, 1, SIDE, SIDE), np.float32)
+    frame, frame_headers = binary_body(x)
+    two_frames = json.dumps({"inputs": [tensor(shape=[2, 1, SIDE, SIDE])]})
+    key = {"x-api-key": "k"}
+    with kit.make_client(model_dir, max_body_bytes=10_000, max_pixels=100_000, api_key="k") as client:
+        refusals = [
+            (client.post(INFER, content=two_frames), 401, "missing or wrong API key"),
+            (client.get("/v2"), 401, "missing or wrong API key"),
+            (client.post(INFER, content=frame, headers={**frame_headers, **key}), 413, "body: body exceeds 10000"),
+            (client.post(INFER, content=two_frames, headers=key), 413, "inputs.0.shape: 2 frames of 304 x 304 exceed"),
+        ]
+        for r, status, message in refusals:
+            assert r.status_code == status and r.json()["error"].startswith(message), r.text
+
+
+def test_past_the_concurrency_limit_v2_is_503_with_retry_after(model_dir, kit):
+    body, headers = binary_body(np.zeros((1, 1, SIDE, SIDE), np.float32))
+    entered, release = threading.Event(), threading.Event()
+    with kit.make_client(model_dir, max_in_flight=1, retry_after_s=3) as client:
+        run = client.app.state.run_in_worker
+
+        async def held(*args):
+            entered.set()
+            await asyncio.to_thread(release.wait, 10)
+            return await run(*args)
+
+        client.app.state.run_in_worker = held
+        first: dict = {}
+        worker = threading.Thread(target=lambda: first.setdefault("r", client.post(INFER, content=body,
+                                                                                    headers=headers)))
+        worker.start()
+        assert entered.wait(10)
+        shed = client.post(INFER, content=body, headers=headers)
+        release.set()
+        worker.join(10)
+        assert shed.status_code == 503 and shed.headers["retry-after"] == "3"
+        assert shed.json() == {"error": "1 requests in flight; retry later"}
+        assert first["r"].status_code == 200
 
 
 def test_only_the_v2_routes_use_the_protocols_error_shape(client):
