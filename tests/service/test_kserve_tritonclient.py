@@ -3,10 +3,13 @@
 
 from __future__ import annotations
 
+import asyncio
+
 import numpy as np
 import onnxruntime as ort
 import pytest
 import tritonclient.http as httpclient
+import tritonclient.http.aio as aioclient
 from tritonclient.utils import InferenceServerException
 
 from bench.server import CHECK_ENV, ServiceProcess
@@ -87,6 +90,24 @@ def test_binary_infer_without_outputs_returns_every_map_through_the_version_rout
     for name in OUTPUTS:
         np.testing.assert_allclose(result.as_numpy(name), expected[name], rtol=0, atol=1e-6)
     assert result.get_response()["model_version"] == version
+
+
+def test_the_asyncio_client_too(server, model_dir):
+    """tritonclient.http.aio posts through aiohttp, which labels the body application/octet-stream."""
+    x = frames(1, seed=3)
+
+    async def call() -> dict[str, np.ndarray]:
+        client = aioclient.InferenceServerClient(server.url.removeprefix("http://"))
+        try:
+            assert (await client.get_server_metadata())["extensions"] == ["binary_tensor_data"]
+            result = await client.infer("tiny_rgbd", inputs(x, binary=True))
+            return {n: result.as_numpy(n) for n in OUTPUTS}
+        finally:
+            await client.close()
+
+    maps, expected = asyncio.run(call()), onnxruntime_maps(model_dir, "tiny_rgbd", x)
+    for name in OUTPUTS:
+        np.testing.assert_allclose(maps[name], expected[name], rtol=0, atol=1e-6)
 
 
 @pytest.mark.parametrize("binary", [False, True], ids=["json", "binary"])
