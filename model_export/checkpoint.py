@@ -31,6 +31,15 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     return torch.load(Path(path), map_location="cpu", weights_only=True)
 
 
+WEIGHT_KEYS = ("arch", "mode", "parameters", "preprocess", "postprocess", "model", "training")
+
+
+def save_weights(state: dict[str, Any], path: str | Path) -> None:
+    """A checkpoint without its optimiser, history or split: what users fine-tune from (`--init-from`), shipped
+    beside the ONNX file. Loads like any checkpoint for evaluation, export and `--init-from`."""
+    save_checkpoint(path, {k: state[k] for k in WEIGHT_KEYS if k in state})
+
+
 def model_from_checkpoint(state: dict[str, Any]) -> nn.Module:
     model = build_network(state["arch"], MODES[state["mode"]])
     model.load_state_dict(state["model"])

@@ -4,7 +4,8 @@ The ONNX graph has input "input" [N, C, S, S] and outputs "q", "cos2", "sin2", "
 [N, 1, S, S] with a dynamic batch axis. Export refuses to write a manifest unless onnxruntime
 reproduces the torch outputs to `PARITY_TOLERANCE` on a random batch, so a shipped file is never
 one that merely loads. The manifest records the pre/postprocessing constants from the checkpoint,
-the training data and the measured evaluation figures.
+the training data and the measured evaluation figures; NAME.pt beside them holds the torch weights (no optimiser
+state), for fine-tuning with `train --init-from NAME.pt`.
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from model_export.checkpoint import configs_from_checkpoint, load_checkpoint, model_from_checkpoint
+from model_export.checkpoint import configs_from_checkpoint, load_checkpoint, model_from_checkpoint, save_weights
 from model_export.evaluate import onnx_predictor
 from model_export.network import count_parameters
 from service.manifest import INPUT_NAME, MODES, OUTPUT_NAMES, Manifest, sha256_file
@@ -95,4 +96,5 @@ def export(checkpoint: str | Path, out: str | Path, evaluation: list[str | Path]
         evaluation={**evaluation_summary(state, evaluation), "onnx_parity_max_abs_diff": diff},
     )
     manifest.save(out.with_suffix(".json"))
+    save_weights(state, out.with_suffix(".pt"))
     return manifest

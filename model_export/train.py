@@ -64,6 +64,7 @@ class TrainConfig:
     field_of_view_m: float = 0.25  # metric view only
     width_max_m: float = 0.10  # metric view only: the width map is the chord over this
     unlabelled_weight: float = 0.1
+    train_crop: int = 0  # train on windows of this side (multiple of 16) of the prepared input; 0: whole input
     bf16: bool = False
     init_from: str | None = None
     lr_schedule: str = "constant"  # or "cosine": decays to COSINE_FLOOR x lr over the run's steps
@@ -218,7 +219,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         "loss": f"sum of per-map MSE, lambda = 1; Q weighted (untested pixels near objects {cfg.unlabelled_weight}), "
                 "angle and width on positive pixels",
         "preprocess": pre.kind, "optimiser": f"Adam lr={cfg.lr} ({cfg.lr_schedule})",
-        "batch_size": cfg.batch_size,
+        "batch_size": cfg.batch_size, "train_crop": cfg.train_crop or None,
         "precision": "bf16 autocast" if cfg.bf16 else "fp32", "init_from": cfg.init_from,
     }
 
@@ -253,7 +254,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         plot_curves(history, out / "curves.png")
 
     model = model.to(memory_format=torch.channels_last)  # oneDNN's fast layout on CPU: ~1.5x per step with bf16
-    dataset = GraspDataset(train_samples, cfg.mode, pre, post, augment, cfg.seed, cfg.unlabelled_weight)
+    dataset = GraspDataset(train_samples, cfg.mode, pre, post, augment, cfg.seed, cfg.unlabelled_weight,
+                           cfg.train_crop)
     model.train()
     total_steps = cfg.max_steps or cfg.epochs * math.ceil(len(dataset) / cfg.batch_size)
     stopped = cfg.max_steps is not None and progress["global_step"] >= cfg.max_steps  # a finished run stays finished

@@ -10,11 +10,12 @@ Order: choose a square crop -> resample depth (valid-weighted bilinear average, 
 Two views of the frame, named by `PreprocessConfig.kind` in the manifest:
 - `paper`: a fixed share of the image, depth min-max normalised to [0, 1] (the paper's Eq. 1). Scale-blind: a small
   near object and a big far one give the same input.
-- `metric`: the crop's side is `field_of_view_m * f / z_ref` frame pixels, with `z_ref` a robust depth of the scene
-  near the crop centre, so one model pixel is `field_of_view_m / input_size` metres at `z_ref` whatever the camera
-  height or focal length; the depth channel is the relief `(z_plane - z) / relief_scale_m` clipped to [-1, 1], with
-  `z_plane` the depth of the support plane fitted to the crop (the table, also under a tilted camera). A crop
-  that leaves the frame is padded, never squeezed: the pad reads as the reference plane (relief 0) and black RGB.
+- `metric`: the crop's side is `field_of_view_m * f / z_s` frame pixels, with `z_s` the median depth of what
+  stands on the table near the crop centre (`z_ref`, a robust depth of the table, when nothing does), so one model
+  pixel is `field_of_view_m / input_size` metres at the objects whatever the camera height or focal length; the
+  depth channel is the relief `(z_plane - z) / relief_scale_m` clipped to [-1, 1], with `z_plane` the depth of the
+  support plane fitted to the crop (the table, also under a tilted camera). A crop that leaves the frame is padded,
+  never squeezed: the pad reads as the reference plane (relief 0) and black RGB.
 Must not import FastAPI, onnxruntime or torch.
 """
 
@@ -112,7 +113,8 @@ def choose_crop(depth_m: np.ndarray, cfg: PreprocessConfig, focal_px: float,
     if cfg.kind == "metric":
         centre = (width / 2, height / 2) if roi is None else (x + w / 2, y + h / 2)
         z_ref = reference_depth(depth_m, centre, cfg, focal_px)
-        side = int(round(cfg.field_of_view_m * focal_px / z_ref))
+        z_scale = scale_depth(depth_m, centre, cfg.field_of_view_m * focal_px / z_ref, z_ref)
+        side = int(round(cfg.field_of_view_m * focal_px / z_scale))
         if roi is not None:
             side = max(side, w, h)
         if side < MIN_CROP_PX:
@@ -231,31 +233,47 @@ def normalise_depth(depth_m: np.ndarray, cfg: PreprocessConfig) -> np.ndarray:
 
 PLANE_GRID_PX = 8  # the support plane is fitted to every 8th pixel of the model-sized depth
 PLANE_BAND_M = 0.003  # points more than this above the fitted plane are objects, left out of the next fit
+OBJECT_RELIEF_M = 0.01  # what stands this far above the support plane is an object (for the view's scale)
+MIN_OBJECT_SAMPLES = 4
 
 
-def support_plane(depth_m: np.ndarray, z_ref: float) -> np.ndarray:
+def support_plane(depth_m: np.ndarray, z_ref: float, grid_px: int = PLANE_GRID_PX) -> np.ndarray:
     """Depth of the surface the objects stand on, per pixel: a plane fitted to the depth, objects left out.
 
     A plane's inverse depth is affine in pixel coordinates, so three least-squares passes of 1/z = a u + b v + c,
     each dropping the points that stand above the last fit, find the table under a tilted camera too. Falls back
     to the flat z_ref where too few points remain for a fit.
     """
-    size = depth_m.shape[0]
-    v, u = np.mgrid[0:size:PLANE_GRID_PX, 0:size:PLANE_GRID_PX].astype(np.float64)
-    z = depth_m[::PLANE_GRID_PX, ::PLANE_GRID_PX].astype(np.float64)
+    rows, cols = depth_m.shape
+    v, u = np.mgrid[0:rows:grid_px, 0:cols:grid_px].astype(np.float64)
+    z = depth_m[::grid_px, ::grid_px].astype(np.float64).ravel()
     design = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
-    inverse = 1.0 / z.ravel()
-    keep = np.ones(u.size, bool)
+    keep = z > 0
     coeffs = np.array([0.0, 0.0, 1.0 / z_ref])
     for _ in range(3):
         if keep.sum() < 10:
             break
-        coeffs = np.linalg.lstsq(design[keep], inverse[keep], rcond=None)[0]
-        keep = 1.0 / np.maximum(design @ coeffs, 1e-6) - z.ravel() < PLANE_BAND_M
-    axis = np.arange(size, dtype=np.float32)
+        coeffs = np.linalg.lstsq(design[keep], 1.0 / z[keep], rcond=None)[0]
+        keep = (z > 0) & (1.0 / np.maximum(design @ coeffs, 1e-6) - z < PLANE_BAND_M)
     a, b, c = (np.float32(k) for k in coeffs)
-    inverse_plane = (a * axis)[None, :] + (b * axis + c)[:, None]
+    u_term, v_term = a * np.arange(cols, dtype=np.float32), b * np.arange(rows, dtype=np.float32) + c
+    inverse_plane = u_term[None, :] + v_term[:, None]
     return 1.0 / np.maximum(inverse_plane, np.float32(1e-6))
+
+
+def scale_depth(depth_m: np.ndarray, centre: tuple[float, float], side: float, z_ref: float) -> float:
+    """The depth the metric view takes its scale at: the median depth of what stands on the support plane in the
+    window (so an object's top keeps its size in model pixels at any height), or z_ref when nothing does."""
+    height, width = depth_m.shape[:2]
+    step = max(1, int(side // 64))
+    x0, x1 = max(0, int(centre[0] - side / 2)), min(width, int(centre[0] + side / 2) + 1)
+    y0, y1 = max(0, int(centre[1] - side / 2)), min(height, int(centre[1] + side / 2) + 1)
+    window = np.asarray(depth_m[y0:y1:step, x0:x1:step], np.float32)
+    window = np.where(valid_depth_mask(window), window, np.float32(0.0))
+    if window.shape[0] < 2 or window.shape[1] < 2:
+        return z_ref
+    above = (window > 0) & (support_plane(window, z_ref, 2) - window > OBJECT_RELIEF_M)
+    return float(np.median(window[above])) if above.sum() >= MIN_OBJECT_SAMPLES else z_ref
 
 
 def relief(depth_m: np.ndarray, z_ref: float, cfg: PreprocessConfig) -> np.ndarray:

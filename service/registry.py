@@ -37,6 +37,19 @@ def held_out_accuracy(manifest: Manifest) -> float:
     return -1.0
 
 
+def closed_loop_success(manifest: Manifest) -> float:
+    """Success over every closed-loop trial the manifest records (`evaluation.closed_loop`); -1 if none."""
+    record = (manifest.evaluation or {}).get("closed_loop") or {}
+    value = record.get("success_rate")
+    return float(value) if isinstance(value, int | float) else -1.0
+
+
+def default_rank(manifest: Manifest) -> tuple[float, float]:
+    """How a default model is chosen: by how it grasps in the closed loop where that is recorded, then by its
+    offline accuracy on unseen objects."""
+    return closed_loop_success(manifest), held_out_accuracy(manifest)
+
+
 @dataclass
 class LoadedModel:
     manifest: Manifest
@@ -149,7 +162,7 @@ class Registry:
         ranked = {}
         for has_rgb, modes in PREFERENCE.items():
             fitting = [m for m in map(self.by_mode, modes) if m is not None]
-            ranked[has_rgb] = max(fitting, key=lambda m: held_out_accuracy(m.manifest), default=None)
+            ranked[has_rgb] = max(fitting, key=lambda m: default_rank(m.manifest), default=None)
         return ranked
 
     def choose(self, mode: str | None, has_rgb: bool, name: str | None = None) -> LoadedModel:

@@ -9,9 +9,9 @@ import argparse
 import sys
 from types import ModuleType
 
-from sim_harness import dataset, trials
+from sim_harness import dataset, trials, verify, widths
 
-COMMANDS: dict[str, ModuleType] = {"dataset": dataset, "trials": trials}
+COMMANDS: dict[str, ModuleType] = {"dataset": dataset, "trials": trials, "verify": verify, "widths": widths}
 
 
 def main(argv: list[str] | None = None) -> int:

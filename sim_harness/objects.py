@@ -4,7 +4,10 @@ A set is a list of `ObjectSpec`s with stable ids ("random_urdfs/023", "shapes/bo
 "myfolder/cup"); the first id of an image names its main object for object-wise splits. The
 random_urdfs objects are split by id: ids ending in 0 are the held-out test objects, reserved for
 closed-loop testing, and never enter the "train" set. Meshes are scaled to a drawn size because at
-their native size (10 x 13 cm for random_urdfs) most do not fit an 8 cm gripper.
+their native size (10 x 13 cm for random_urdfs) most do not fit an 8 cm gripper. The "test" set draws each
+object's size so that it fits the gripper opened to at most MAX_TEST_CHORD_M (8 cm less the 2 cm opening margin,
+less 5 mm) in the poses it rests in; "test_wide" keeps the 4-10 cm of earlier rounds, some of it too wide for any
+grasp.
 """
 from __future__ import annotations
 
@@ -13,7 +16,7 @@ import functools
 import tempfile
 import zlib
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -28,7 +31,8 @@ SHAPE_COUNTS = {"box": 40, "cylinder": 30, "lshape": 25, "tshape": 25, "ushape":
 TOY_URDFS = {"lego": "lego/lego.urdf", "jenga": "jenga/jenga.urdf", "mug": "objects/mug.urdf"}
 TOY_MESHES = {"cube": "toys/cube.obj", "cylinder": "toys/cylinder.obj", "prism": "toys/prism.obj"}
 GROUP_WEIGHTS = {"random_urdfs": 0.45, "shapes": 0.4, "toys": 0.15}  # others: 1
-SET_NAMES = ("train", "test", "random_urdfs_train", "random_urdfs_test", "shapes", "toys")
+SET_NAMES = ("train", "test", "test_wide", "random_urdfs_train", "random_urdfs_test", "shapes", "toys")
+MAX_TEST_CHORD_M = 0.055
 
 
 @dataclass(frozen=True)
@@ -129,6 +133,28 @@ def simplified_hull(mesh_path: str, max_points: int = 48) -> np.ndarray:
     return hull[chosen]
 
 
+def fitted_to_gripper(specs: list[ObjectSpec], max_chord_m: float = MAX_TEST_CHORD_M) -> list[ObjectSpec]:
+    """Mesh specs whose drawn size keeps the hull's middle principal extent within `max_chord_m`.
+
+    A body at rest lies with its thinnest extent near vertical, so the narrowest way across it seen from above is
+    at most its middle extent: capping that makes every resting pose graspable by an opening of max_chord_m.
+    """
+    fitted = []
+    for spec in specs:
+        try:
+            hull = simplified_hull(spec.mesh)
+        except UnusableMesh:
+            continue
+        centred = hull - hull.mean(0)
+        axes = np.linalg.svd(centred, full_matrices=False)[2]
+        extents = np.sort(np.ptp(centred @ axes.T, axis=0))
+        horizontal = float(max(np.ptp(hull[:, 0]), np.ptp(hull[:, 1])))
+        cap = max_chord_m * horizontal / max(float(extents[1]), 1e-9)  # largest horizontal extent at the cap
+        low, high = spec.size_range_m
+        fitted.append(replace(spec, size_range_m=(min(low, cap), min(high, cap))))
+    return fitted
+
+
 def toys() -> list[ObjectSpec]:
     specs = [ObjectSpec(f"toys/{k}", urdf=str(DATA / v)) for k, v in TOY_URDFS.items()]
     return specs + [ObjectSpec(f"toys/{k}", mesh=str(DATA / v)) for k, v in TOY_MESHES.items()]
@@ -150,7 +176,9 @@ def object_set(name: str) -> list[ObjectSpec]:
     """A named set (see SET_NAMES) or a folder path. "train" never holds random_urdfs test ids."""
     if name == "train":
         return random_urdfs(test=False) + procedural_shapes() + toys()
-    if name in ("test", "random_urdfs_test"):
+    if name == "test":
+        return fitted_to_gripper(random_urdfs(test=True))
+    if name in ("test_wide", "random_urdfs_test"):
         return random_urdfs(test=True)
     if name == "random_urdfs_train":
         return random_urdfs(test=False)

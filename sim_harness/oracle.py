@@ -115,8 +115,10 @@ def grasp_response(grasp: OracleGrasp | None, request: dict[str, Any]) -> dict[s
         x /= np.linalg.norm(x)
         quat = Rotation.from_matrix(np.column_stack([x, np.cross(approach, x), approach])).as_quat()
         valid, reason = True, None
-        table_z, box = options.get("table_z"), options.get("workspace")
-        if table_z is not None and centre[2] <= table_z:
+        table_z, box, widest = options.get("table_z"), options.get("workspace"), options.get("max_width_m")
+        if widest is not None and grasp.width_m > widest:
+            valid, reason = False, "too_wide"
+        elif table_z is not None and centre[2] <= table_z:
             valid, reason = False, "below_table"
         elif box is not None and not (np.all(centre >= box["min"]) and np.all(centre <= box["max"])):
             valid, reason = False, "outside_workspace"

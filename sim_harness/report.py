@@ -139,3 +139,25 @@ def write_report(records: list[dict[str, Any]], out_dir: Path, config: dict[str,
     (out_dir / "table_i.md").write_text(table_markdown(summary))
     plot_bars(summary, out_dir / "table_i.png")
     return summary
+
+
+def record_in_manifests(summary: dict[str, Any], model_dir: Path, objects: str) -> list[str]:
+    """Write each served model's closed-loop figures into its manifest (`evaluation.closed_loop`), where the
+    service ranks default models by them; only for the exact ONNX file that ran (same sha256). Returns the names."""
+    written = []
+    for run in summary["runs"]:
+        model = run.get("model") or {}
+        path = Path(model_dir) / f"{model.get('name')}.json"
+        if not path.is_file():
+            continue
+        manifest = json.loads(path.read_text())
+        if manifest.get("sha256") != model.get("sha256"):
+            continue
+        manifest.setdefault("evaluation", {})["closed_loop"] = {
+            "success_rate": run["overall"]["success_rate"], "robust_rate": run["overall"]["robust_rate"],
+            "trials": run["overall"]["trials"], "robot": run["robot"], "objects": objects, "unit": "percent",
+            "per_height": {f"{h['height_m']:.2f}": h["success_rate"] for h in run["per_height"]},
+        }
+        path.write_text(json.dumps(manifest, indent=2) + "\n")
+        written.append(model["name"])
+    return written

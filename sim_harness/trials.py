@@ -40,7 +40,7 @@ from sim_harness.noise import add_depth_noise
 from sim_harness.objects import ObjectLoader, ObjectSpec, TextureBank, object_set
 from sim_harness.oracle import OracleService, oracle_grasp
 from sim_harness.physics import Physics, PhysicsConfig, Pose
-from sim_harness.report import write_report
+from sim_harness.report import record_in_manifests, write_report
 from sim_harness.robot import ROBOT_KINDS, Robot, make_robot
 from sim_harness.scene import build_scene
 
@@ -61,7 +61,8 @@ class TrialConfig:
     grasp_depth_m: float = _LABELLED.grasp_depth_m  # fingertips this far beyond the surface ...
     tip_clearance_m: float = _LABELLED.table_clearance_m  # ... but no closer to the table
     pregrasp_m: float = 0.10
-    opening_margin_m: float = 0.02  # opened to the predicted width plus this
+    opening_margin_m: float = 0.02  # the clearance, added once: open to width_m + this; wider than the gripper
+    # minus this is too wide
     lift_m: float = 0.10
     approach_s: float = 1.0
     descend_s: float = 0.6
@@ -128,7 +129,7 @@ class TrialRunner:
             result = self.client.predict(
                 depth, frame.intrinsics.to_dict(), T_base_camera, None if self.cfg.mode == "depth" else frame.rgb,
                 mode=self.cfg.mode, top_k=self.cfg.top_k, table_z=table_z, workspace=robot.workspace.to_wire(),
-                max_width_m=robot.max_opening_m)
+                max_width_m=robot.max_opening_m - self.cfg.opening_margin_m)
             reasons = [self._rejection(g, robot, table_z) for g in result.grasps]
             for rank, (g, reason) in enumerate(zip(result.grasps, reasons, strict=True)):
                 if reason is None:
@@ -301,6 +302,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=60.0, help="seconds per request (default 60)")
     parser.add_argument("--snapshots", action="store_true", help="save each trial's camera image with its grasp")
     parser.add_argument("--gui", action="store_true", help="open the PyBullet window")
+    parser.add_argument("--record", action="store_true",
+                        help="with --serve: write the figures of each served model into its manifest "
+                             "(evaluation.closed_loop), which the service ranks its default models by")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -319,7 +323,9 @@ def run(args: argparse.Namespace) -> int:
         client = stack.enter_context(GraspClient(url, timeout=args.timeout, wire=args.wire))
         records = run_trials(client, specs, cfg, args.out, oracle, args.snapshots, args.gui)
     config = {**asdict(cfg), "objects": args.objects, "planner": "oracle" if args.oracle else args.serve or args.server}
-    write_report(records, args.out, config)
+    summary = write_report(records, args.out, config)
+    if args.record and args.serve:
+        print("closed-loop figures recorded in", record_in_manifests(summary, Path(args.serve), args.objects))
     print((args.out / "table_i.md").read_text())
     return 0
 

@@ -2,6 +2,9 @@
 
 Augmentation randomness is drawn from (seed, epoch, index), not from a global stream, so an
 epoch resumed half-way sees exactly the batches it would have seen without the interruption.
+With `train_crop`, each example is a square window of the prepared input and its targets (a fully
+convolutional network trains on windows and infers on the whole input): mostly around a positive, so the
+compute goes to the objects rather than to bare table.
 """
 from __future__ import annotations
 
@@ -18,12 +21,14 @@ from service.preprocess import Crop, PreprocessConfig
 
 class GraspDataset(Dataset):
     def __init__(self, samples: list[GraspSample], mode: str, cfg: PreprocessConfig, post: PostprocessConfig,
-                 augment: AugmentConfig | None = None, seed: int = 0, unlabelled_weight: float = 1.0) -> None:
+                 augment: AugmentConfig | None = None, seed: int = 0, unlabelled_weight: float = 1.0,
+                 train_crop: int = 0) -> None:
         self.samples = samples
         self.mode = mode
         self.cfg = cfg
         self.post = post
         self.unlabelled_weight = unlabelled_weight
+        self.train_crop = train_crop
         self.augment = augment
         self.seed = seed
         self.epoch = 0
@@ -45,5 +50,28 @@ class GraspDataset(Dataset):
 
         example = make_example(self.samples[index], self.mode, self.cfg, matrix_fn,
                                with_objects=self.unlabelled_weight != 1.0)
-        targets = target_maps(example, self.post, self.unlabelled_weight)
-        return torch.from_numpy(example.input), torch.from_numpy(targets)
+        x, targets = example.input, target_maps(example, self.post, self.unlabelled_weight)
+        if self.train_crop:
+            rng = np.random.default_rng([self.seed, self.epoch, index, 1])
+            row, col = window_origin(targets[0] > 0.5, self.train_crop, rng)
+            window = np.s_[:, row:row + self.train_crop, col:col + self.train_crop]
+            x, targets = np.ascontiguousarray(x[window]), np.ascontiguousarray(targets[window])
+        return torch.from_numpy(x), torch.from_numpy(targets)
+
+
+POSITIVE_WINDOW_SHARE = 0.8  # windows placed around a positive pixel; the rest anywhere
+
+
+def window_origin(positive: np.ndarray, side: int, rng: np.random.Generator) -> tuple[int, int]:
+    """Top-left corner of a side x side window: around a random positive pixel (jittered by a quarter side) with
+    probability POSITIVE_WINDOW_SHARE when there is one, else uniform."""
+    size = positive.shape[0]
+    rows, cols = np.nonzero(positive)
+    if len(rows) and rng.random() < POSITIVE_WINDOW_SHARE:
+        k = int(rng.integers(len(rows)))
+        jitter = rng.integers(-side // 4, side // 4 + 1, size=2)
+        centre = np.array([rows[k], cols[k]]) + jitter
+    else:
+        centre = rng.integers(side // 2, size - side // 2 + 1, size=2)
+    row, col = (int(np.clip(c - side // 2, 0, size - side)) for c in centre)
+    return row, col

@@ -114,3 +114,19 @@ def test_a_validation_step_at_the_stop_or_epoch_end_is_recorded_once(tmp_path, w
                       input_size=32, seed=4, max_steps=max_steps, val_every=steps))
     history = json.loads((tmp_path / "run" / "metrics.json").read_text())["history"]
     assert [(h["global_step"], h["complete"]) for h in history] == [(steps, complete)]
+
+
+def test_training_windows_are_cut_from_the_prepared_input_and_mostly_hold_a_positive(tmp_path, writers):
+    writers.write_cornell(tmp_path, 4, meta=True)
+    samples = load_dataset(tmp_path)
+    full = GraspDataset(samples, "rgbd", PreprocessConfig(input_size=64), PostprocessConfig())
+    windows = GraspDataset(samples, "rgbd", PreprocessConfig(input_size=64), PostprocessConfig(), train_crop=32)
+    held = 0
+    for i in range(len(samples)):
+        x, y = windows[i]
+        assert x.shape == (4, 32, 32) and y.shape == (5, 32, 32)
+        fx, fy = full[i]
+        matches = [torch.equal(fx[:, r:r + 32, c:c + 32], x) for r in range(33) for c in range(33)]
+        assert any(matches)  # a window of the very input the whole-image dataset gives
+        held += bool((y[0] > 0.5).any())
+    assert held >= 3

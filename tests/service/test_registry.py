@@ -19,9 +19,11 @@ def test_a_mode_picks_the_float32_original_before_its_variants(tmp_path):
     assert registry.choose(None, True, "a_rgbd_int8").manifest.name == "a_rgbd_int8"
 
 
-def _set_evaluation(directory, name, object_wise):
+def _set_evaluation(directory, name, object_wise, closed_loop=None):
     path = directory / f"{name}.json"
     evaluation = {"object_wise": {"top1_accuracy": object_wise}} if object_wise is not None else {}
+    if closed_loop is not None:
+        evaluation["closed_loop"] = {"success_rate": closed_loop, "trials": 300, "objects": "test"}
     path.write_text(json.dumps({**json.loads(path.read_text()), "evaluation": evaluation}))
 
 
@@ -35,3 +37,16 @@ def test_the_default_for_rgb_and_depth_is_the_most_accurate_model_they_can_feed(
     registry = Registry.load(tmp_path, Settings(model_dir=tmp_path))
     assert registry.default_for(True).manifest.name == default
     assert registry.default_for(False).manifest.name == "depth"
+
+
+@pytest.mark.parametrize(("rgbd", "depth", "default"), [
+    ((0.66, 73.3), (0.735, 63.7), "rgbd"),  # offline accuracy says depth, the closed loop says rgbd: the loop wins
+    ((0.66, None), (0.735, 63.7), "depth"),  # a model with closed-loop figures ranks before one without
+    ((0.70, 80.0), (0.60, 80.0), "rgbd"),  # equal in the loop: offline accuracy decides
+])
+def test_the_default_is_the_best_closed_loop_model_where_trials_are_recorded(tmp_path, rgbd, depth, default):
+    for mode, (accuracy, success) in (("rgbd", rgbd), ("depth", depth)):
+        build_model(tmp_path, mode, mode)
+        _set_evaluation(tmp_path, mode, accuracy, success)
+    registry = Registry.load(tmp_path, Settings(model_dir=tmp_path))
+    assert registry.default_for(True).manifest.name == default

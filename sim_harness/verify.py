@@ -1,0 +1,140 @@
+"""`verify`: the sim-verified offline metric: each test image's top grasps, executed in that image's own scene.
+
+The rectangle metric counts a good grasp nobody labelled as a miss; the simulator does not. For every image of a
+generated dataset (or the first --images), the served model's top 5 grasps for that exact frame are executed with
+the floating gripper in the image's settled scene, rebuilt from its seed (scene generation is deterministic) once
+for all the views of a scene, and restored before each trial. Top-1 success: the best grasp holds; top-5: any of
+the five does. A grasp is executed as the harness executes it: approach along the returned approach axis,
+fingertips `grasp_depth_m` beyond the surface point (never closer to the table than the labelling allows), opened
+to width_m + --opening-margin. Writes verify.json (per image and overall) and prints the rates.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from contextlib import ExitStack
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from client import Grasp, GraspClient
+from sim_harness.dataset import GeneratorConfig, image_stem
+from sim_harness.gripper import Gripper, GripperConfig, tcp_pose
+from sim_harness.labelling import TrialConfig, execute_grasp
+from sim_harness.objects import ObjectLoader, TextureBank, object_set
+from sim_harness.physics import Physics, Pose
+from sim_harness.scene import SceneConfig, build_scene
+from sim_harness.trials import serve
+
+TOP_K = 5
+
+
+def grasp_pose(g: Grasp, trial: TrialConfig) -> Pose:
+    """The TCP pose for a returned grasp: fingertips beyond the surface along the approach, above the table."""
+    robot = g.robot
+    approach = np.asarray(robot.approach, float)
+    surface = np.array([robot.x, robot.y, robot.z])
+    depth = trial.grasp_depth_m
+    if approach[2] < 0:  # never push the fingertips into the table
+        depth = min(depth, (surface[2] - trial.table_clearance_m) / -approach[2])
+    closing = np.array([math.cos(robot.yaw), math.sin(robot.yaw), 0.0])
+    return tcp_pose(surface + max(depth, 0.0) * approach, approach, closing)
+
+
+class SceneCache:
+    """One world holding the settled scene of the images being verified, rebuilt only when the scene changes."""
+
+    def __init__(self, cfg: GeneratorConfig, seed: int) -> None:
+        self.cfg, self.seed = cfg, seed
+        self.physics, self.loader, self.textures = Physics(), ObjectLoader(), TextureBank()
+        self.pool = object_set(cfg.objects)
+        self.scene_index: int | None = None
+
+    def close(self) -> None:
+        self.loader.close()
+        self.physics.close()
+
+    def load(self, scene_index: int) -> None:
+        if scene_index == self.scene_index:
+            return
+        rng = np.random.default_rng([self.seed, scene_index])
+        self.scene = build_scene(self.physics, self.loader, self.pool, rng, self.textures, self.cfg.scene)
+        self.gripper = Gripper(self.physics, self.cfg.gripper)
+        self.state = self.physics.save_state()
+        self.bodies = [o.body for o in self.scene.objects]
+        self.scene_index = scene_index
+
+    def execute(self, g: Grasp, margin_m: float) -> bool:
+        self.physics.restore_state(self.state)
+        opening = float(np.clip(g.robot.width_m + margin_m, 0.0, self.cfg.gripper.max_opening_m))
+        return execute_grasp(self.physics, self.gripper, grasp_pose(g, self.cfg.trial), opening, self.bodies,
+                             self.cfg.trial).success
+
+
+def generator_config(data: Path) -> tuple[GeneratorConfig, int]:
+    """The generator's own configuration of a dataset (object set, clutter) and its seed, from dataset.json."""
+    summary = json.loads((data / "dataset.json").read_text())
+    cfg = summary["config"]
+    scene = SceneConfig(objects_per_scene=tuple(cfg["scene"]["objects_per_scene"]))
+    gripper = GripperConfig(max_opening_m=cfg["gripper"]["max_opening_m"])
+    return replace(GeneratorConfig(), objects=cfg["objects"], scene=scene, gripper=gripper), int(summary["seed"])
+
+
+def verify(client: GraspClient, data: Path, images: int, mode: str, margin_m: float) -> list[dict]:
+    cfg, seed = generator_config(data)
+    cache = SceneCache(cfg, seed)
+    records = []
+    try:
+        for i in tqdm(range(images), desc="verify", unit="img"):
+            stem = image_stem(data, i)
+            meta = json.loads(Path(f"{stem}meta.json").read_text())
+            depth = cv2.imread(f"{stem}d.tiff", cv2.IMREAD_UNCHANGED)
+            rgb = None if mode == "depth" else cv2.cvtColor(cv2.imread(f"{stem}r.png"), cv2.COLOR_BGR2RGB)
+            result = client.predict(depth, meta["intrinsics"], meta["T_base_camera"], rgb,
+                                    mode=mode, top_k=TOP_K)
+            cache.load(meta["scene"])
+            outcomes = []
+            for g in result.grasps:
+                outcomes.append(cache.execute(g, margin_m))
+                if outcomes[-1]:
+                    break  # top-5 needs one success; the rest would not change it
+            records.append({"image": i, "scene": meta["scene"], "height_m": meta["height_m"],
+                            "object_ids": meta["object_ids"], "grasps": len(result.grasps),
+                            "top1": bool(outcomes[:1] and outcomes[0]), "top5": any(outcomes),
+                            "width_m": result.grasps[0].robot.width_m if result.grasps else None})
+    finally:
+        cache.close()
+    return records
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    planner = parser.add_mutually_exclusive_group(required=True)
+    planner.add_argument("--server", help="URL of a running grasp service")
+    planner.add_argument("--serve", metavar="MODEL_DIR", help="serve this model folder on a free port for the run")
+    parser.add_argument("--data", type=Path, required=True, help="a dataset written by `python -m sim_harness dataset`")
+    parser.add_argument("--images", type=int, default=None, help="verify the first N images (default: all)")
+    parser.add_argument("--mode", choices=("depth", "grey_depth", "rgbd"), default="rgbd")
+    parser.add_argument("--opening-margin", type=float, default=0.02,
+                        help="clearance added to width_m when the gripper opens (default 0.02 m, as the trials)")
+    parser.add_argument("--out", type=Path, required=True, help="folder for verify.json (and service.log)")
+
+
+def run(args: argparse.Namespace) -> int:
+    images = args.images or json.loads((args.data / "dataset.json").read_text())["images"]
+    args.out.mkdir(parents=True, exist_ok=True)
+    with ExitStack() as stack:
+        url = stack.enter_context(serve(args.serve, args.out / "service.log")) if args.serve else args.server
+        client = stack.enter_context(GraspClient(url, timeout=120.0))
+        records = verify(client, args.data, images, args.mode, args.opening_margin)
+    n = len(records)
+    summary = {"images": n, "scenes": len({r["scene"] for r in records}),
+               "top1_success": sum(r["top1"] for r in records) / n, "top5_success": sum(r["top5"] for r in records) / n,
+               "data": str(args.data), "mode": args.mode, "planner": args.serve or args.server}
+    (args.out / "verify.json").write_text(json.dumps({"summary": summary, "per_image": records}, indent=1))
+    print(f"sim-verified on {n} images of {summary['scenes']} scenes ({args.mode}): top-1 success "
+          f"{summary['top1_success']:.1%}, top-5 {summary['top5_success']:.1%}")
+    return 0

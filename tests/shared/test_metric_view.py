@@ -1,0 +1,102 @@
+"""The metric view: the same scene gives the same model input at any height and with any camera, and a width map
+in metres decodes to the same opening everywhere."""
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+from service.geometry import Pinhole
+from service.manifest import Manifest
+from service.pipeline import Frame, frame_grasps, grasp_json
+from service.postprocess import PostprocessConfig
+from service.preprocess import NoValidDepth, PreprocessConfig, choose_crop, preprocess
+
+PRE = PreprocessConfig(kind="metric")
+POST = PostprocessConfig(width_max_m=0.10)
+CAMERAS = [(640, 480, 474.0), (1280, 720, 615.0), (1280, 720, 920.0)]
+HEIGHTS = [0.30, 0.45, 0.60, 0.80]
+BOX = (0.04, 0.10, 0.03)  # short side, long side, height in metres
+SUPERSAMPLE = 4
+
+
+def box_frame(height_m: float, width: int, rows: int, fx: float, angle: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """Top-down depth (each pixel the mean of 4 x 4 rays, as a sensor mixes depths at edges) and RGB of a box."""
+    fy, cx, cy = fx * 471 / 474, width / 2, rows / 2
+    sub = (np.arange(width * SUPERSAMPLE) + 0.5) / SUPERSAMPLE - 0.5
+    subv = (np.arange(rows * SUPERSAMPLE) + 0.5) / SUPERSAMPLE - 0.5
+    top = height_m - BOX[2]
+    x = (sub[None, :] - cx) * top / fx
+    y = (subv[:, None] - cy) * top / fy
+    along, across = x * np.cos(angle) + y * np.sin(angle), -x * np.sin(angle) + y * np.cos(angle)
+    inside = (np.abs(across) <= BOX[0] / 2) & (np.abs(along) <= BOX[1] / 2)
+    depth = np.where(inside, top, height_m).astype(np.float32)
+    depth = depth.reshape(rows, SUPERSAMPLE, width, SUPERSAMPLE).mean(axis=(1, 3))
+    share = inside.reshape(rows, SUPERSAMPLE, width, SUPERSAMPLE).mean(axis=(1, 3))
+    rgb = np.full((rows, width, 3), 170, np.float32)
+    rgb += share[..., None] * (np.array([200, 40, 40], np.float32) - 170)
+    return depth.astype(np.float32), rgb.astype(np.uint8)
+
+
+def model_input(height_m: float, width: int, rows: int, fx: float, roi=None):
+    depth, rgb = box_frame(height_m, width, rows, fx)
+    crop = choose_crop(depth, PRE, (fx + fx * 471 / 474) / 2, roi)
+    return preprocess(depth, rgb, "rgbd", PRE, crop), crop, depth
+
+
+def test_the_input_is_the_same_at_any_height_and_with_any_camera():
+    areas, reliefs = [], []
+    for width, rows, fx in CAMERAS:
+        for h in HEIGHTS:
+            x, crop, _ = model_input(h, width, rows, fx)
+            assert crop.z_ref == pytest.approx(h, abs=0.002)
+            silhouette = x[-1] > 0.5 * BOX[2] / PRE.relief_scale_m
+            areas.append(silhouette.sum())
+            core = cv2.erode(silhouette.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+            reliefs.append(float(np.median(x[-1][core])) * PRE.relief_scale_m)
+    areas = np.array(areas, float)
+    assert np.abs(areas / areas.mean() - 1).max() <= 0.03, areas
+    assert np.abs(np.array(reliefs) - BOX[2]).max() <= 0.002, reliefs
+    expected = BOX[0] * BOX[1] * PRE.model_px_per_m**2 * (1 / (1 - BOX[2] / 0.45))  # at a typical height
+    assert areas.mean() == pytest.approx(expected, rel=0.15)
+
+
+def test_a_crop_beyond_the_frame_is_padded_not_squeezed():
+    x, crop, _ = model_input(0.20, 640, 480, 474.0)  # 0.25 m at 20 cm is 593 px: more than the 480 rows
+    assert crop.size > 480 and crop.y0 < 0
+    assert np.abs(x[-1][0]).max() < 1e-3 and x[:3, 0].max() == 0.0  # the pad reads as the reference plane, black RGB
+
+
+def test_no_reading_near_the_centre_or_a_scene_too_far_is_refused():
+    depth = np.zeros((480, 640), np.float32)
+    depth[:, :20] = 0.5
+    with pytest.raises(NoValidDepth):
+        choose_crop(depth, PRE, 474.0)
+    with pytest.raises(NoValidDepth):
+        choose_crop(np.full((480, 640), 500.0, np.float32), PRE, 474.0)
+
+
+def grasp_at_centre(width_m: float, height_m: float, width: int, rows: int, fx: float, roi=None) -> dict:
+    """A perfect metric width map (constant `width_m`) with its Q peak on the box, through the service's decoding."""
+    x, crop, depth = model_input(height_m, width, rows, fx, roi)
+    size = PRE.input_size
+    q = np.zeros((1, 1, size, size), np.float32)
+    q[0, 0, size // 2, size // 2] = 1.0
+    outputs = {"q": q, "cos2": np.ones_like(q), "sin2": np.zeros_like(q),
+               "width": np.full_like(q, width_m / POST.width_max_m)}
+    manifest = Manifest(name="m", mode="rgbd", onnx_file="m.onnx", sha256="0", preprocess=PRE, postprocess=POST)
+    (g,) = frame_grasps(outputs, SimpleNamespace(manifest=manifest), crop, 1, 0.0)
+    options = SimpleNamespace(workspace=None, table_z=None, max_width_m=None)
+    frame = Frame(depth, None, Pinhole(fx, fx * 471 / 474, width / 2, rows / 2), None, SimpleNamespace(options=options))
+    return grasp_json(g, frame, 5)
+
+
+@pytest.mark.parametrize("roi", [None, (200, 140, 240, 200)])
+@pytest.mark.parametrize("width_m", [0.03, 0.05, 0.08])
+def test_a_width_map_in_metres_decodes_to_those_metres_everywhere(width_m, roi):
+    for width, rows, fx in CAMERAS:
+        for h in HEIGHTS:
+            g = grasp_at_centre(width_m, h, width, rows, fx, roi)
+            assert g["robot"]["width_m"] == pytest.approx(width_m, abs=0.001), (width, fx, h)
+            z = g["camera"]["z"]
+            assert g["pixel"]["width_px"] == pytest.approx(width_m * fx / z, rel=0.01)
