@@ -4,12 +4,12 @@ Rungs: raw `session.run` on prepared inputs (the service's session options, and 
 concurrent callers may use the cores better), int8 and fp16 raw, torch eager of the same network, the in-process
 pipeline (raw body bytes -> response dict, on the service's worker pool), and HTTP multipart and HTTP JSON
 against `python -m service` in a subprocess (and, at concurrency 1, multipart with raw 16UC1 / rgb8 images
-instead of PNG: what decoding costs); and HTTP multipart against a second server configured for
-throughput (`GRASP_INFERENCE_WORKERS` = cores, 1 intra-op thread each), the trade the service's settings offer.
+instead of PNG: what decoding costs). The server gives a lone request every core and concurrent requests one core
+each (`service.cores`), so its concurrency-4 rung is compared with the best raw rung of either kind.
 The difference between two rungs is the cost of what the upper one adds. Concurrency 1 is measured in short
 passes in alternating order (A B C ... C B A A B C ...) so that a machine growing busier or quieter during the run
-biases no rung; higher concurrency runs every rung back to back. The servers admit as many requests as
-the highest concurrency (GRASP_MAX_IN_FLIGHT), so every level measures served requests, not shedding; the
+biases no rung; higher concurrency runs every rung back to back. The server runs its shipped settings, whose
+admission queue serves every level up to concurrency 8 (a 503 would show in the level's statuses); the
 server's CPU time and RSS are recorded per level.
 Goals are ratios of this one run (see GOALS).
 """
@@ -95,7 +95,7 @@ def pipeline_call(ctx: BenchContext, folder: Path, bodies: list[tuple[bytes, str
     settings = ctx.settings(model_dir=folder)
     registry = Registry.load(folder, settings)
     pipeline = GraspPipeline(registry, settings, Metrics())
-    workers = ThreadPoolExecutor(settings.inference_workers)
+    workers = ThreadPoolExecutor(settings.max_in_flight)
     encoded = [(b, ct.encode()) for b, ct in bodies]
 
     def call(index: int, n: int) -> int:
@@ -163,9 +163,6 @@ def ratios(levels: list[dict]) -> dict:
     if ("http_multipart", 4) in at:
         figures["http_multipart_rps_c4_over_best_raw_rps"] = (at[("http_multipart", 4)]["requests_per_s"]
                                                                / best_raw["requests_per_s"])
-    for (rung, c), lv in at.items():
-        if c == 4 and rung.startswith("http_multipart_"):  # the throughput-configured server, for comparison
-            figures[f"{rung}_rps_c4_over_best_raw_rps"] = lv["requests_per_s"] / best_raw["requests_per_s"]
     out = {}
     for name, value in figures.items():
         entry: dict = {"value": round(value, 3)}
@@ -210,12 +207,8 @@ def run(ctx: BenchContext) -> dict:
     json_bodies = [(f.json_body(), "application/json") for f in ctx.frames]
     raw_bodies = [f.multipart(raw=True) for f in ctx.frames]
     pipe, close_pipe = pipeline_call(ctx, folder, multipart)
-    # every caller is admitted: the ladder measures served requests; shedding is the locust run's subject
-    admit = {"GRASP_MAX_IN_FLIGHT": str(max(concurrencies))}
-    throughput_env = ctx.server_env(GRASP_INFERENCE_WORKERS=str(ctx.threads), GRASP_INTRA_OP_THREADS="1", **admit)
-    main_server = ServiceProcess(folder, "ladder-service.log", ctx.server_env(**admit))
-    second_server = ServiceProcess(folder, "ladder-service-workers.log", throughput_env)
-    with PressureWindow() as pressure, main_server as server, second_server as workers_server:
+    main_server = ServiceProcess(folder, "ladder-service.log", ctx.server_env())
+    with PressureWindow() as pressure, main_server as server:
         rungs = [
             Rung("raw_fp32", session_call(model, inputs, session_options(settings)), concurrencies),
             Rung("raw_fp32_1thread", session_call(model, inputs, session_options(one_thread)), concurrencies),
@@ -226,8 +219,6 @@ def run(ctx: BenchContext) -> dict:
             Rung("http_multipart", HttpCaller(server.url, "/grasp", multipart), concurrencies, server=server),
             Rung("http_json", HttpCaller(server.url, "/grasp", json_bodies), concurrencies, server=server),
             Rung("http_multipart_raw", HttpCaller(server.url, "/grasp", raw_bodies), (1,), server=server),
-            Rung(f"http_multipart_{ctx.threads}x1", HttpCaller(workers_server.url, "/grasp", multipart),
-                 concurrencies, server=workers_server),
         ]
         c1 = [r for r in rungs if 1 in r.concurrencies]
         passes = max(2, 2 * round(ctx.seconds))  # short mirrored passes: drift in load hits every rung alike
@@ -253,8 +244,8 @@ def run(ctx: BenchContext) -> dict:
     plot(levels, png, f"{model.manifest.name} ({model.source}); {ctx.frames_and_source[1]}; "
                       f"{ctx.threads} ORT threads")
     result = {**ctx.common(), "int8_model": int8.describe(), "fp16_model": fp16.describe(), "server_settings": {
-        "intra_op_threads": settings.intra_op_threads, "inference_workers": settings.inference_workers,
-        "allow_spinning": settings.allow_spinning, "max_in_flight": max(concurrencies)},
+        "intra_op_threads": settings.intra_op_threads, "max_queue": settings.max_queue,
+        "allow_spinning": settings.allow_spinning, "max_in_flight": settings.max_in_flight},
         "seconds_per_level": ctx.seconds, "levels": levels, "ratios": figures, "plot": png.name,
         "pressure": pressure.to_dict()}
     path = write_result(ctx.out_dir, "ladder", result)

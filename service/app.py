@@ -113,10 +113,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         registry = await asyncio.to_thread(Registry.load, settings.model_dir, settings)
-        # One thread per admitted request: decoding and pre/postprocessing of the next requests overlap the one
-        # inferring; the models' shared semaphore keeps ORT itself to `inference_workers` at a time.
-        executor = ThreadPoolExecutor(max(settings.max_in_flight, settings.inference_workers),
-                                      thread_name_prefix="grasp-worker")
+        # One thread per admitted request: decoding and pre/postprocessing of the next requests overlap the ones
+        # inferring; the registry's `Cores` keeps ORT's threads to the cores.
+        executor = ThreadPoolExecutor(settings.max_in_flight, thread_name_prefix="grasp-worker")
         loop = asyncio.get_running_loop()
 
         async def run_in_worker(fn: Callable, *args: Any) -> Any:
@@ -154,7 +153,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        timeout_s=settings.body_timeout_s)
     app.add_middleware(
         ConcurrencyLimit, max_in_flight=settings.max_in_flight, retry_after_s=settings.retry_after_s,
-        on_reject=lambda r: reject(r).inc(),
+        on_reject=lambda r: reject(r).inc(), max_queue=settings.max_queue,
+        max_queue_delay_s=settings.max_queue_delay_ms / 1000,
     )
     if settings.api_key is not None:
         app.add_middleware(ApiKey, key=settings.api_key.get_secret_value(), on_reject=lambda r: reject(r).inc())

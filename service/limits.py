@@ -3,8 +3,8 @@
 - BodyLimit counts body bytes as they stream in and stops at the limit (413). Content-Length is only used to
   refuse early; a lying or absent header is caught by the count. The whole body must also arrive within a
   deadline (408), so slow uploads cannot hold in-flight slots and starve real requests.
-- ConcurrencyLimit sheds load past `max_in_flight` requests on inference routes with 503 + Retry-After, so a
-  burst queues a bounded amount of work instead of growing latency for everyone.
+- ConcurrencyLimit admits `max_in_flight` requests to inference routes and queues a few more for a bounded
+  time; beyond that it sheds with 503 + Retry-After, so a burst is served and an overload cannot grow latency.
 - ApiKey compares the key in constant time (401 when configured and missing or wrong).
 Rejections are reported through a callback (metrics), never by printing.
 """
@@ -15,6 +15,7 @@ import asyncio
 import hmac
 import json
 import re
+from collections import deque
 from collections.abc import Callable, Iterable
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -80,27 +81,66 @@ class BodyLimit:
 
 
 class ConcurrencyLimit:
+    """At most `max_in_flight` requests on inference routes; up to `max_queue` more wait, first come first served,
+    for at most `max_queue_delay_s`. Only what would wait longer, or finds the queue full, is shed (503 +
+    Retry-After): a short burst is served, a sustained overload is refused fast instead of growing latency."""
+
     def __init__(
-        self, app: ASGIApp, max_in_flight: int, retry_after_s: int, on_reject: Callable[[str], None]
+        self, app: ASGIApp, max_in_flight: int, retry_after_s: int, on_reject: Callable[[str], None],
+        max_queue: int = 0, max_queue_delay_s: float = 0.0,
     ) -> None:
         self.app, self.max_in_flight, self.retry_after_s, self.on_reject = app, max_in_flight, retry_after_s, on_reject
+        self.max_queue, self.max_queue_delay_s = max_queue, max_queue_delay_s
         self.in_flight = 0
+        self.waiting: deque[asyncio.Future] = deque()
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http" or not INFERENCE_PATHS.match(scope["path"]):
             await self.app(scope, receive, send)
             return
-        if self.in_flight >= self.max_in_flight:
+        refusal = await self._admit()
+        if refusal is not None:
             self.on_reject("overloaded")
-            await send_error(
-                send, 503, "overloaded", f"{self.in_flight} requests in flight; retry later", None,
-                [("retry-after", str(self.retry_after_s))],
-            )
+            await send_error(send, 503, "overloaded", refusal, None, [("retry-after", str(self.retry_after_s))])
             return
-        self.in_flight += 1
         try:
             await self.app(scope, receive, send)
         finally:
+            self._release()
+
+    async def _admit(self) -> str | None:
+        """None once the request holds a slot, else why it is refused."""
+        if self.in_flight < self.max_in_flight and not self.waiting:
+            self.in_flight += 1
+            return None
+        if len(self.waiting) >= self.max_queue:
+            return f"{self.in_flight} requests in flight and {len(self.waiting)} queued; retry later"
+        turn = asyncio.get_running_loop().create_future()
+        self.waiting.append(turn)
+        try:
+            await asyncio.wait_for(asyncio.shield(turn), self.max_queue_delay_s)
+        except TimeoutError:
+            if self._leave(turn):  # the slot came just as the wait ended
+                return None
+            return f"no slot within the {1000 * self.max_queue_delay_s:g} ms queue delay; retry later"
+        except asyncio.CancelledError:  # the client went away while queued
+            if self._leave(turn):
+                self._release()
+            raise
+        return None
+
+    def _leave(self, turn: asyncio.Future) -> bool:
+        """Take a request out of the queue; True when it was handed a slot meanwhile (it holds it now)."""
+        if turn.done():
+            return True
+        self.waiting.remove(turn)
+        return False
+
+    def _release(self) -> None:
+        """A finished request hands its slot to the longest-waiting one, or frees it."""
+        if self.waiting:
+            self.waiting.popleft().set_result(None)
+        else:
             self.in_flight -= 1
 
 

@@ -163,14 +163,17 @@ def encode_maps(outputs: dict[str, np.ndarray], model: LoadedModel, crop: Crop, 
 class GraspPipeline:
     def __init__(self, registry: Registry, settings: Settings, metrics: Metrics) -> None:
         self.registry, self.settings, self.metrics = registry, settings, metrics
-        self.side = ThreadPoolExecutor(max(settings.max_in_flight, settings.inference_workers),
-                                       thread_name_prefix="grasp-decode")
+        self.side = ThreadPoolExecutor(settings.max_in_flight, thread_name_prefix="grasp-decode")
 
     def close(self) -> None:
         self.side.shutdown(wait=True)
 
     def run(self, body: bytes, content_type: bytes, t0: float) -> dict:
         """Raw body -> response dict; t0 is when the last body byte arrived."""
+        with self.registry.cores.request():  # while it lasts, other requests' inferences get one core each
+            return self._run(body, content_type, t0)
+
+    def _run(self, body: bytes, content_type: bytes, t0: float) -> dict:
         clock = Stopwatch(t0)
         req = parse_body(body, content_type)
         frame = decode_frame(req, self.settings.max_pixels, self.side)

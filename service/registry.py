@@ -3,13 +3,13 @@
 A model is trusted only through its manifest: the sha256 must match the ONNX bytes and the session's input and
 outputs must match the names, channels and size the manifest declares. Anything wrong is a `problem` (one log
 line each); the app is ready only when there is at least one model and no problem, so a broken deployment
-fails its readiness probe instead of quietly serving a fallback.
+fails its readiness probe instead of quietly serving a fallback. Each model has a session using all cores (for a
+lone request) and, on a multi-core CPU, a single-thread one (for concurrent requests); `Cores` picks per inference.
 """
 
 from __future__ import annotations
 
 import logging
-import threading
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
+from service.cores import Cores
 from service.errors import invalid
 from service.manifest import Manifest, ManifestError
 from service.settings import Settings
@@ -40,13 +41,18 @@ def held_out_accuracy(manifest: Manifest) -> float:
 @dataclass
 class LoadedModel:
     manifest: Manifest
-    session: ort.InferenceSession
+    sessions: dict[int, ort.InferenceSession]  # by intra-op threads: all cores, and 1 for concurrent requests
     onnx_path: Path
-    slots: threading.Semaphore = field(default_factory=lambda: threading.BoundedSemaphore(1))
+    cores: Cores
 
     @property
     def name(self) -> str:
         return self.manifest.name
+
+    @property
+    def session(self) -> ort.InferenceSession:
+        """The session a lone request runs on (all cores)."""
+        return self.sessions[max(self.sessions)]
 
     def infer(self, batch: np.ndarray) -> dict[str, np.ndarray]:
         """[N, C, S, S] float32 -> {output name: [N, 1, S, S]}.
@@ -56,15 +62,16 @@ class LoadedModel:
         and on a CPU a batch is no faster than its frames in turn.
         """
         names = self.manifest.output_names
-        with self.slots:  # at most `inference_workers` sessions compute at once; decoding runs around them
-            runs = [self.session.run(names, {self.manifest.input_name: batch[i : i + 1]}) for i in range(len(batch))]
+        with self.cores.claim() as threads:  # decoding and pre/postprocessing of other requests run around it
+            session = self.sessions[threads]
+            runs = [session.run(names, {self.manifest.input_name: batch[i : i + 1]}) for i in range(len(batch))]
         return {n: np.concatenate([r[k] for r in runs]) if len(runs) > 1 else runs[0][k] for k, n in enumerate(names)}
 
 
-def session_options(settings: Settings) -> ort.SessionOptions:
+def session_options(settings: Settings, threads: int | None = None) -> ort.SessionOptions:
     """Explicit threads: ORT would otherwise size its pool to the host, oversubscribing a pinned container."""
     options = ort.SessionOptions()
-    options.intra_op_num_threads = settings.intra_op_threads
+    options.intra_op_num_threads = threads or settings.intra_op_threads
     options.inter_op_num_threads = 1
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
@@ -87,18 +94,26 @@ def check_signature(session: ort.InferenceSession, manifest: Manifest) -> None:
         raise ManifestError(f"model lacks outputs {missing}")
 
 
-def load_model(manifest_path: Path, settings: Settings, slots: threading.Semaphore | None = None) -> LoadedModel:
-    manifest = Manifest.load(manifest_path)
-    onnx_path = manifest.verify(manifest_path)
+def open_session(onnx_path: Path, options: ort.SessionOptions) -> ort.InferenceSession:
     try:
-        session = ort.InferenceSession(str(onnx_path), session_options(settings), providers=["CPUExecutionProvider"])
+        return ort.InferenceSession(str(onnx_path), options, providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime raises its own untyped errors for unreadable graphs
         raise ManifestError(f"{onnx_path}: onnxruntime cannot open it: {exc}") from exc
-    check_signature(session, manifest)
-    model = LoadedModel(manifest, session, onnx_path, slots or threading.BoundedSemaphore(settings.inference_workers))
-    blank = np.zeros((1, manifest.n_channels, manifest.input_size, manifest.input_size), np.float32)
-    for _ in range(settings.warmup_runs):
-        model.infer(blank)
+
+
+def load_model(manifest_path: Path, settings: Settings, cores: Cores | None = None) -> LoadedModel:
+    manifest = Manifest.load(manifest_path)
+    onnx_path = manifest.verify(manifest_path)
+    counts = sorted({1, settings.intra_op_threads})
+    sessions = {n: open_session(onnx_path, session_options(settings, n)) for n in counts}
+    for session in sessions.values():
+        check_signature(session, manifest)
+    model = LoadedModel(manifest, sessions, onnx_path, cores or Cores(settings.intra_op_threads))
+    blank = {manifest.input_name: np.zeros((1, manifest.n_channels, manifest.input_size, manifest.input_size),
+                                           np.float32)}
+    for session in sessions.values():
+        for _ in range(settings.warmup_runs):
+            session.run(manifest.output_names, blank)
     return model
 
 
@@ -106,17 +121,17 @@ def load_model(manifest_path: Path, settings: Settings, slots: threading.Semapho
 class Registry:
     models: dict[str, LoadedModel] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
+    cores: Cores = field(default_factory=lambda: Cores(1))
 
     @classmethod
     def load(cls, model_dir: Path, settings: Settings) -> Registry:
-        registry = cls()
-        slots = threading.BoundedSemaphore(settings.inference_workers)  # shared: the cores are, whichever model
+        registry = cls(cores=Cores(settings.intra_op_threads))  # shared: the cores are, whichever model infers
         manifests = sorted(Path(model_dir).glob("*.json")) if Path(model_dir).is_dir() else []
         if not manifests:
             registry.problems.append(f"no model manifests (*.json beside *.onnx) in {model_dir}")
         for path in manifests:
             try:
-                model = load_model(path, settings, slots)
+                model = load_model(path, settings, registry.cores)
             except ManifestError as exc:
                 registry.problems.append(f"{path.name}: {exc}")
                 continue

@@ -22,18 +22,20 @@ class Settings(BaseSettings):
 
     model_dir: Path = Field(DEFAULT_MODEL_DIR, description="folder holding NAME.onnx + NAME.json pairs")
     intra_op_threads: int = Field(
-        default_factory=lambda: os.cpu_count() or 1, ge=1, description="onnxruntime threads per inference"
-    )
-    inference_workers: int = Field(
-        1, ge=1, description="inferences run at once; workers x intra-op threads should not exceed the cores"
+        default_factory=lambda: os.cpu_count() or 1, ge=1,
+        description="cores for inference: a lone request's inference uses them all, concurrent ones one each",
     )
     allow_spinning: bool = Field(
         False, description="let idle ORT threads spin; off by default: spinning starves the decode and pre/post work"
     )
     warmup_runs: int = Field(2, ge=0, description="session.run calls per model before /readyz turns true")
     max_in_flight: int = Field(
-        2, ge=1, description="requests admitted to inference routes, past it 503; inference_workers + 1 keeps "
-        "the p99 of admitted requests within 3x the unloaded p99 under overload"
+        4, ge=1, description="requests processed at once on inference routes; two per core lets decoding overlap "
+        "the inferences"
+    )
+    max_queue: int = Field(8, ge=0, description="requests waiting for a free slot; past it 503 at once")
+    max_queue_delay_ms: float = Field(
+        1000.0, ge=0, description="longest wait in the queue; a request still waiting then gets 503"
     )
     body_timeout_s: float = Field(10.0, gt=0, description="the whole request body must arrive within this (408)")
     retry_after_s: int = Field(1, ge=1, description="Retry-After sent with every 503")

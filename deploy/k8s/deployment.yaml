@@ -35,8 +35,7 @@ spec:
             - {name: http, containerPort: 8000}
           env:
             - {name: GRASP_INTRA_OP_THREADS, value: "2"}
-            - {name: GRASP_INFERENCE_WORKERS, value: "1"}
-            - {name: GRASP_MAX_IN_FLIGHT, value: "2"}
+            - {name: GRASP_MAX_IN_FLIGHT, value: "4"}
             - {name: GRASP_LOG_LEVEL, value: info}
           resources:
             requests: {cpu: "2", memory: 1Gi}

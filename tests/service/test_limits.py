@@ -6,8 +6,11 @@ from __future__ import annotations
 import json
 import shutil
 import threading
+import time
 
 import pytest
+
+from service.limits import ConcurrencyLimit
 
 
 def test_declared_oversized_body_is_413_before_reading(model_dir, kit):
@@ -35,7 +38,7 @@ def test_past_the_concurrency_limit_is_503_with_retry_after(model_dir, kit, scen
     depth, rgb, K, T = scene
     body = kit.json_body(depth, rgb, K, T)
     entered, release = threading.Event(), threading.Event()
-    with kit.make_client(model_dir, max_in_flight=1, retry_after_s=3) as client:
+    with kit.make_client(model_dir, max_in_flight=1, max_queue=0, retry_after_s=3) as client:
         run = client.app.state.pipeline.run
 
         def slow_run(*args):
@@ -57,6 +60,63 @@ def test_past_the_concurrency_limit_is_503_with_retry_after(model_dir, kit, scen
         assert healthy.status_code == 200  # operations routes are never shed
         assert first["r"].status_code == 200
         assert client.post("/grasp", json=body).status_code == 200  # the slot is free again
+
+
+def held_pipeline(client) -> tuple[threading.Event, threading.Event]:
+    """Make every request wait in the pipeline until released; returns (a request entered, release)."""
+    entered, release = threading.Event(), threading.Event()
+    run = client.app.state.pipeline.run
+
+    def slow_run(*args):
+        entered.set()
+        release.wait(10)
+        return run(*args)
+
+    client.app.state.pipeline.run = slow_run
+    return entered, release
+
+
+def wait_until_queued(client, count: int) -> None:
+    """Block until `count` requests wait in the app's admission queue (found down the middleware chain)."""
+    layer = client.app.middleware_stack
+    while not isinstance(layer, ConcurrencyLimit):
+        layer = layer.app
+    deadline = time.monotonic() + 10
+    while len(layer.waiting) < count and time.monotonic() < deadline:
+        time.sleep(0.005)
+
+
+def test_a_request_past_the_limit_waits_in_the_queue_and_is_served(model_dir, kit, scene):
+    body = kit.json_body(*scene)
+    with kit.make_client(model_dir, max_in_flight=1, max_queue=1, max_queue_delay_ms=10_000) as client:
+        entered, release = held_pipeline(client)
+        answers: list = []
+        posts = [threading.Thread(target=lambda: answers.append(client.post("/grasp", json=body))) for _ in range(2)]
+        posts[0].start()
+        assert entered.wait(10)
+        posts[1].start()
+        wait_until_queued(client, 1)
+        full = client.post("/grasp", json=body)  # one in flight, one queued: the queue is full
+        release.set()
+        for p in posts:
+            p.join(10)
+        assert full.status_code == 503 and "queued" in full.json()["error"]["message"]
+        assert [a.status_code for a in answers] == [200, 200]
+
+
+def test_a_request_still_queued_after_the_queue_delay_is_503(model_dir, kit, scene):
+    body = kit.json_body(*scene)
+    with kit.make_client(model_dir, max_in_flight=1, max_queue=4, max_queue_delay_ms=50, retry_after_s=2) as client:
+        entered, release = held_pipeline(client)
+        first = threading.Thread(target=lambda: client.post("/grasp", json=body))
+        first.start()
+        assert entered.wait(10)
+        late = client.post("/grasp", json=body)
+        release.set()
+        first.join(10)
+        assert late.status_code == 503 and late.headers["retry-after"] == "2"
+        assert "queue delay" in late.json()["error"]["message"]
+        assert client.post("/grasp", json=body).status_code == 200  # nothing stayed queued or held
 
 
 def test_api_key_is_required_when_configured(model_dir, kit, scene):
