@@ -33,9 +33,9 @@ class Settings(BaseSettings):
         4, ge=1, description="requests processed at once on inference routes; two per core lets decoding overlap "
         "the inferences"
     )
-    max_queue: int = Field(8, ge=0, description="requests waiting for a free slot; past it 503 at once")
+    max_queue: int = Field(4, ge=0, description="requests waiting for a free slot; past it 503 at once")
     max_queue_delay_ms: float = Field(
-        1000.0, ge=0, description="longest wait in the queue; a request still waiting then gets 503"
+        500.0, ge=0, description="longest wait in the queue; a request still waiting then gets 503"
     )
     body_timeout_s: float = Field(10.0, gt=0, description="the whole request body must arrive within this (408)")
     retry_after_s: int = Field(1, ge=1, description="Retry-After sent with every 503")

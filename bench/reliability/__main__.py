@@ -114,7 +114,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                           "unloaded p99, recovery once the load drops.")
     over.add_argument("--factor", type=float, default=4.0, help="offered rate / sustainable rate (default 4)")
     over.add_argument("--seconds", type=float, default=10.0, help="length of the overload phase (default 10)")
-    over.add_argument("--recovery-seconds", type=float, default=5.0, help="low-load phase after it (default 5)")
+    over.add_argument("--recovery-seconds", type=float, default=5.0,
+                      help="low-load phase after it (default 5; at least 50 unloaded service times)")
     soak = sub.add_parser("soak", parents=[common], help="steady load for minutes; RSS growth and errors",
                           description="Bar: RSS growth < 5 % after warm-up and no error at all.")
     soak.add_argument("--minutes", type=float, default=3.0, help="duration (default 3; the issue's bar is 30)")

@@ -4,6 +4,9 @@ accepted ones must keep their latency (p99 <= 3x unloaded), and the service must
 The sustainable rate is measured, not assumed: the throughput of one client sending its next request as soon as
 the last is answered (the unloaded run), which no admission limit can distort. Recovery time is how long after
 the load drops the first request starts from which on every request is accepted within the latency bound.
+Whether the service recovered at all is judged in its own speed: every request is served again (no 503) within
+RECOVERY_SERVICE_TIMES unloaded service times of the drop, and the low-load phase lasts at least twice that, so
+the rule holds on a slower or busier CPU as it does on a fast one.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from bench.load import Sample, open_loop, percentile_ms, sampled_closed_loop
 from bench.report import pyplot, save_figure
 
 P99_RATIO_LIMIT = 3.0
+RECOVERY_SERVICE_TIMES = 25  # the admission queue and the requests in flight drain well within this
 
 
 @dataclass
@@ -38,12 +42,19 @@ def recovery_time_s(samples: list[Sample], drop_s: float, bound_s: float) -> flo
     return None if good_from is None else round(good_from - drop_s, 3)
 
 
+def served_again_s(samples: list[Sample], drop_s: float) -> float | None:
+    """Seconds from the load drop to the first request from which on every request is served (200)."""
+    return recovery_time_s(samples, drop_s, float("inf"))
+
+
 def measure(url: str, request: dict, cfg: OverloadConfig) -> dict:
     asyncio.run(sampled_closed_loop(url, request, 10))  # warm-up: connections, caches, allocator
     unloaded, elapsed = asyncio.run(sampled_closed_loop(url, request, cfg.unloaded_requests))
     sustainable = sum(s.status == 200 for s in unloaded) / elapsed
     rate = cfg.factor * sustainable
-    phases = [(rate, cfg.overload_s), (cfg.recovery_factor * sustainable, cfg.recovery_s)]
+    service_s = percentile_ms(unloaded, 50) / 1000
+    recovery_s = max(cfg.recovery_s, 2 * RECOVERY_SERVICE_TIMES * service_s)
+    phases = [(rate, cfg.overload_s), (cfg.recovery_factor * sustainable, recovery_s)]
     samples = asyncio.run(open_loop(url, request, phases))
     loaded = [s for s in samples if s.start_s < cfg.overload_s]
     accepted = [s for s in loaded if s.status == 200]
@@ -67,6 +78,8 @@ def measure(url: str, request: dict, cfg: OverloadConfig) -> dict:
         "accepted_p99_ms": accepted_p99,
         "p99_ratio": round(accepted_p99 / unloaded_p99, 2) if accepted and unloaded_p99 else None,
         "recovery_s": recovery_time_s(samples, cfg.overload_s, P99_RATIO_LIMIT * unloaded_p99 / 1000),
+        "served_again_s": served_again_s(samples, cfg.overload_s),
+        "recovery_phase_s": round(recovery_s, 3),
         "recovery_errors": sum(s.status != 200 for s in samples if s.start_s >= cfg.overload_s),
         "samples": [s.to_dict() for s in samples],
         "config": vars(cfg),
@@ -76,8 +89,9 @@ def measure(url: str, request: dict, cfg: OverloadConfig) -> dict:
 def verdict(result: dict, latency_bars: bool = True) -> list[str]:
     """The bars of the issue that a result misses (empty: all met).
 
-    `latency_bars=False` keeps only the behavioural ones (shed with Retry-After, nothing else, recovery): latency
-    ratios are figures for the benchmark on a quiet machine, not for a test suite on a shared one.
+    `latency_bars=False` keeps only the behavioural ones (shed with Retry-After, nothing else, served again within
+    RECOVERY_SERVICE_TIMES service times): latency ratios are figures for the benchmark on a quiet machine, not for
+    a test suite on a shared one.
     """
     misses = []
     if result["shed"] == 0:
@@ -91,8 +105,12 @@ def verdict(result: dict, latency_bars: bool = True) -> list[str]:
         misses.append(f"shedding is slow: 503 p50 {result['shed_p50_ms']} ms, p99 {result['shed_p99_ms']} ms")
     if latency_bars and (result["p99_ratio"] is None or result["p99_ratio"] > P99_RATIO_LIMIT):
         misses.append(f"accepted p99 is {result['p99_ratio']}x the unloaded p99 (limit {P99_RATIO_LIMIT}x)")
-    if result["recovery_s"] is None:
-        misses.append("did not recover after the load dropped")
+    again, limit_s = result["served_again_s"], RECOVERY_SERVICE_TIMES * result["unloaded_p50_ms"] / 1000
+    if again is None or again > limit_s:
+        misses.append(f"not every request was served again within {RECOVERY_SERVICE_TIMES} service times "
+                      f"({limit_s:.2f} s) of the load drop: {again}")
+    if latency_bars and result["recovery_s"] is None:
+        misses.append("latency did not return within the bound after the load dropped")
     return misses
 
 
