@@ -26,8 +26,11 @@ import onnx
 from onnx import TensorProto, helper, numpy_helper
 
 from service.manifest import Manifest, sha256_file
+from service.selfcheck import deviation, save_reference
 
 VARIANTS = ("int8", "fp16")
+CHECK_FRAMES = 2  # reference frames of the load-time check (service.selfcheck)
+CHECK_SLACK, CHECK_MARGIN = 1.25, 0.02  # tolerance = slack x the deviation where the variant is made + margin
 # Operators whose every float input may be float16 (ONNX defines them for float16; none reads a float
 # input as a shape or scale). A graph with any other operator is refused rather than converted wrongly.
 FP16_SAFE_OPS = frozenset({
@@ -60,9 +63,13 @@ def quantize_int8(source: str | Path, out: str | Path, inputs: Iterable[np.ndarr
                   per_channel: bool = True) -> dict[str, Any]:
     """Static int8 quantisation (QDQ); returns how it was made, for the manifest.
 
-    Activations are unsigned and weights signed (U8S8): the combination ONNX Runtime's x86 kernels run fastest
-    (VNNI / AMX). The graph is first run through ORT's quantisation pre-processing (shape inference and
-    fusions), as ORT's documentation asks, so the quantised graph has the fused convolutions the runtime executes.
+    Activations are unsigned and weights signed (U8S8): the combination ONNX Runtime's x86 kernels run fastest.
+    Weights use the reduced 7-bit range: on AVX2 / AVX-512 CPUs without VNNI, ORT multiplies with VPMADDUBSW,
+    whose pairwise u8 x s8 sums saturate at 16 bits unless |weight| <= 64 (2 x 255 x 64 < 32767), so full-range
+    weights give CPU-dependent results while 7-bit ones compute the same integers on every x86 CPU. (U8U8 and S8S8
+    QDQ are also exact everywhere but ran slower than float32 here.) The graph is first run through ORT's
+    quantisation pre-processing (shape inference and fusions), as ORT's documentation asks, so the quantised graph
+    has the fused convolutions the runtime executes.
     """
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
@@ -77,11 +84,11 @@ def quantize_int8(source: str | Path, out: str | Path, inputs: Iterable[np.ndarr
         quantize_static(
             str(prepared), str(out), FrameReader(input_name, inputs), quant_format=QuantFormat.QDQ,
             per_channel=per_channel, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-            nodes_to_exclude=keep_float, calibrate_method=CalibrationMethod.MinMax,
+            nodes_to_exclude=keep_float, calibrate_method=CalibrationMethod.MinMax, reduce_range=True,
         )
     return {"method": "onnxruntime.quantization.quantize_static", "format": "QDQ", "per_channel": per_channel,
-            "activations": "uint8", "weights": "int8", "calibration": "MinMax", "calibration_frames": len(inputs),
-            "float_nodes": keep_float}
+            "activations": "uint8", "weights": "int8", "reduce_range": True, "calibration": "MinMax",
+            "calibration_frames": len(inputs), "float_nodes": keep_float}
 
 
 def _to_fp16(tensor: TensorProto) -> TensorProto:
@@ -133,8 +140,28 @@ def max_abs_diff(source: str | Path, variant: str | Path, inputs: list[np.ndarra
     return worst
 
 
+def reference_check(source: str | Path, variant: str | Path, frames: list[np.ndarray], input_name: str,
+                    output_names: list[str]) -> dict[str, Any]:
+    """Write VARIANT.check.npz (frames and the source's outputs) for the service's load-time check.
+
+    The tolerance leaves room for the float rounding that differs between CPUs, not for a kernel that saturates.
+    """
+    from model_export.evaluate import onnx_predictor
+
+    inputs = np.stack([x if x.ndim == 3 else x[0] for x in frames]).astype(np.float16).astype(np.float32)
+    reference, candidate = onnx_predictor(source), onnx_predictor(variant)
+    outputs = [np.concatenate(maps) for maps in zip(*(reference(inputs[i : i + 1]) for i in range(len(inputs))),
+                                                    strict=True)]
+    path = Path(variant).with_suffix(".check.npz")
+    sha = save_reference(path, inputs, outputs, output_names)
+    found = deviation(candidate, inputs, outputs)
+    return {"file": path.name, "sha256": sha, "frames": len(inputs), "deviation_at_export": round(found, 4),
+            "tolerance": round(CHECK_SLACK * found + CHECK_MARGIN, 4),
+            "metric": "max |output - reference| / reference spread, any output map"}
+
+
 def variant_manifest(source: Manifest, onnx_out: Path, variant: str, how: dict[str, Any],
-                     evaluation: dict[str, Any]) -> Manifest:
+                     evaluation: dict[str, Any], check: dict[str, Any]) -> Manifest:
     """The source's manifest with the new file, name and checksum; the source's accuracy is not the variant's."""
     sha = sha256_file(onnx_out)
     return replace(
@@ -142,7 +169,7 @@ def variant_manifest(source: Manifest, onnx_out: Path, variant: str, how: dict[s
         version=f"{source.version}-{variant}",
         training={**source.training, "variant": variant, "source_model": source.name,
                   "source_sha256": source.sha256, variant: how},
-        evaluation={"variant": variant, "source_evaluation": source.evaluation, **evaluation},
+        evaluation={"variant": variant, "source_evaluation": source.evaluation, **evaluation}, check=check,
     )
 
 
@@ -206,7 +233,8 @@ def make_variant(source_onnx: str | Path, variant: str, calibration: list[np.nda
         evaluation.update(mine)
         evaluation["source_top1_accuracy"] = accuracy["top1_accuracy"]
         evaluation["top1_cost_points"] = round(100 * (accuracy["top1_accuracy"] - mine["top1_accuracy"]), 2)
-    manifest = variant_manifest(source, out, variant, how, evaluation)
+    check = reference_check(source_onnx, out, calibration[:CHECK_FRAMES], source.input_name, source.output_names)
+    manifest = variant_manifest(source, out, variant, how, evaluation, check)
     manifest.save(out.with_suffix(".json"))
     return out, manifest
 

@@ -203,7 +203,8 @@ def add_routes(app: FastAPI, settings: Settings, metrics: Metrics) -> None:
 
     @app.get("/v1/models", response_model=ModelList, responses=error_responses(401), tags=["operations"])
     async def models(request: Request) -> dict:
-        """Loaded models with their manifests: mode, input size, training data, measured accuracy."""
+        """Loaded models with their manifests (mode, input size, training data, measured accuracy) and execution
+        provider; models that failed their load-time check on this CPU are listed apart with the reason."""
         registry: Registry = request.app.state.registry
         defaults = {"rgb+depth": registry.default_for(True), "depth": registry.default_for(False)}
         return {
@@ -211,10 +212,11 @@ def add_routes(app: FastAPI, settings: Settings, metrics: Metrics) -> None:
                 {
                     "name": m.name, "mode": m.manifest.mode, "version": m.manifest.version, "sha256": m.manifest.sha256,
                     "channels": m.manifest.channels, "input_size": m.manifest.input_size, "arch": m.manifest.arch,
-                    "parameters": m.manifest.parameters,
+                    "parameters": m.manifest.parameters, "provider": m.provider,
                     "default_for": [k for k, d in defaults.items() if d is m],
                     "manifest": m.manifest.to_dict(),
                 }
                 for m in registry.models.values()
-            ]
+            ],
+            "refused": [{"name": name, "reason": reason} for name, reason in sorted(registry.refused.items())],
         }

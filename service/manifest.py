@@ -54,6 +54,8 @@ class Manifest:
     opset: int = 18
     training: dict[str, Any] = field(default_factory=dict)
     evaluation: dict[str, Any] = field(default_factory=dict)
+    # {file, sha256, tolerance, deviation_at_export, frames}: the load-time check of `service.selfcheck`
+    check: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:

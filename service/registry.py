@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
+from service import selfcheck
 from service.cores import Cores
 from service.errors import invalid
 from service.manifest import Manifest, ManifestError
@@ -53,6 +54,11 @@ class LoadedModel:
     def session(self) -> ort.InferenceSession:
         """The session a lone request runs on (all cores)."""
         return self.sessions[max(self.sessions)]
+
+    @property
+    def provider(self) -> str:
+        """The execution provider onnxruntime actually uses (it falls back to the CPU if CUDA cannot start)."""
+        return self.session.get_providers()[0]
 
     def infer(self, batch: np.ndarray) -> dict[str, np.ndarray]:
         """[N, C, S, S] float32 -> {output name: [N, 1, S, S]}.
@@ -94,26 +100,44 @@ def check_signature(session: ort.InferenceSession, manifest: Manifest) -> None:
         raise ManifestError(f"model lacks outputs {missing}")
 
 
-def open_session(onnx_path: Path, options: ort.SessionOptions) -> ort.InferenceSession:
+def providers(device: str) -> list[str]:
+    """CUDA first when asked for or when this onnxruntime build has it (the onnxruntime-gpu extra), CPU always."""
+    cuda = device == "cuda" or (device == "auto" and "CUDAExecutionProvider" in ort.get_available_providers())
+    return ["CUDAExecutionProvider", "CPUExecutionProvider"] if cuda else ["CPUExecutionProvider"]
+
+
+def open_session(onnx_path: Path, options: ort.SessionOptions, device: str) -> ort.InferenceSession:
     try:
-        return ort.InferenceSession(str(onnx_path), options, providers=["CPUExecutionProvider"])
+        return ort.InferenceSession(str(onnx_path), options, providers=providers(device))
     except Exception as exc:  # onnxruntime raises its own untyped errors for unreadable graphs
         raise ManifestError(f"{onnx_path}: onnxruntime cannot open it: {exc}") from exc
+
+
+def open_sessions(onnx_path: Path, settings: Settings) -> dict[int, ort.InferenceSession]:
+    """Sessions by intra-op threads: all cores, plus one thread on a multi-core CPU; a GPU session serves both."""
+    wide = open_session(onnx_path, session_options(settings), settings.device)
+    if wide.get_providers()[0] != "CPUExecutionProvider":
+        return dict.fromkeys({1, settings.intra_op_threads}, wide)
+    sessions = {settings.intra_op_threads: wide}
+    if settings.intra_op_threads > 1:
+        sessions[1] = open_session(onnx_path, session_options(settings, 1), "cpu")
+    return sessions
 
 
 def load_model(manifest_path: Path, settings: Settings, cores: Cores | None = None) -> LoadedModel:
     manifest = Manifest.load(manifest_path)
     onnx_path = manifest.verify(manifest_path)
-    counts = sorted({1, settings.intra_op_threads})
-    sessions = {n: open_session(onnx_path, session_options(settings, n)) for n in counts}
-    for session in sessions.values():
+    sessions = open_sessions(onnx_path, settings)
+    for session in set(sessions.values()):
         check_signature(session, manifest)
     model = LoadedModel(manifest, sessions, onnx_path, cores or Cores(settings.intra_op_threads))
+    names = manifest.output_names
     blank = {manifest.input_name: np.zeros((1, manifest.n_channels, manifest.input_size, manifest.input_size),
                                            np.float32)}
-    for session in sessions.values():
+    for session in set(sessions.values()):
         for _ in range(settings.warmup_runs):
-            session.run(manifest.output_names, blank)
+            session.run(names, blank)
+    selfcheck.verify(manifest, manifest_path, lambda x: model.session.run(names, {manifest.input_name: x}))
     return model
 
 
@@ -122,6 +146,7 @@ class Registry:
     models: dict[str, LoadedModel] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
     cores: Cores = field(default_factory=lambda: Cores(1))
+    refused: dict[str, str] = field(default_factory=dict)  # model name -> why it is not served (a failed check)
 
     @classmethod
     def load(cls, model_dir: Path, settings: Settings) -> Registry:
@@ -134,6 +159,10 @@ class Registry:
                 model = load_model(path, settings, registry.cores)
             except ManifestError as exc:
                 registry.problems.append(f"{path.name}: {exc}")
+                continue
+            except selfcheck.CheckFailed as exc:  # the other models serve; this one never answers wrongly
+                registry.refused[exc.model] = exc.reason
+                log.error("model not served: %s", exc)
                 continue
             if model.name in registry.models:
                 registry.problems.append(f"{path.name}: duplicate model name {model.name!r}")

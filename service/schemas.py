@@ -251,12 +251,19 @@ class ModelInfo(BaseModel):
     input_size: int
     arch: str
     parameters: int
+    provider: str = Field(description="onnxruntime execution provider in use: CPUExecutionProvider or CUDA...")
     default_for: list[str] = Field(description="channel sets for which this model is the default")
     manifest: dict = Field(description="the full manifest: preprocessing, training data, measured accuracy")
 
 
+class RefusedModel(BaseModel):
+    name: str
+    reason: str = Field(description="why it is not served, e.g. its outputs deviate from its reference on this CPU")
+
+
 class ModelList(BaseModel):
     models: list[ModelInfo]
+    refused: list[RefusedModel] = Field(default_factory=list, description="models found but not served")
 
 
 class V2Live(BaseModel):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -24,6 +25,9 @@ class Settings(BaseSettings):
     intra_op_threads: int = Field(
         default_factory=lambda: os.cpu_count() or 1, ge=1,
         description="cores for inference: a lone request's inference uses them all, concurrent ones one each",
+    )
+    device: Literal["auto", "cpu", "cuda"] = Field(
+        "auto", description="auto: CUDA when onnxruntime has it (the `gpu` extra), else the CPU"
     )
     allow_spinning: bool = Field(
         False, description="let idle ORT threads spin; off by default: spinning starves the decode and pre/post work"

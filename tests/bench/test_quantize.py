@@ -2,16 +2,19 @@
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 from pathlib import Path
 
 import numpy as np
 import onnx
 import pytest
-from onnx import TensorProto, helper
+from fastapi.testclient import TestClient
+from onnx import TensorProto, helper, numpy_helper
 
 from model_export.evaluate import onnx_predictor
 from model_export.quantize import add_arguments, calibration_inputs, convert_fp16, make_variant, run
+from service.app import create_app
 from service.manifest import Manifest, sha256_file
 from service.registry import Registry
 from service.settings import Settings
@@ -103,3 +106,42 @@ def test_cli_records_the_accuracy_cost_in_the_variant_manifest(source: Path, dat
     assert e["images"] == 4
     assert e["top1_cost_points"] == pytest.approx(100 * (e["source_top1_accuracy"] - e["top1_accuracy"]))
     assert "cost" in capsys.readouterr().out
+
+
+def test_int8_weights_fit_the_range_no_x86_kernel_saturates(source: Path) -> None:
+    """|w| <= 64: VPMADDUBSW's pairwise u8 x s8 sums (AVX2 / AVX-512 without VNNI) stay within 16 bits."""
+    out, manifest = make_variant(source, "int8", frames(2))
+    weights = [numpy_helper.to_array(t) for t in onnx.load(out).graph.initializer
+               if t.data_type == TensorProto.INT8 and len(t.dims) == 4]
+    assert weights and max(int(np.abs(w.astype(np.int32)).max()) for w in weights) <= 64
+    assert manifest.training["int8"]["reduce_range"] is True
+
+
+def test_variant_carries_a_reference_check_that_passes_on_this_cpu(source: Path) -> None:
+    out, manifest = make_variant(source, "int8", frames(3))
+    check = manifest.check
+    assert (source.parent / check["file"]).is_file() and check["frames"] == 2
+    assert check["deviation_at_export"] <= check["tolerance"]
+    registry = Registry.load(source.parent, Settings(model_dir=source.parent, intra_op_threads=1, warmup_runs=0))
+    assert registry.ready and "small_rgbd_int8" in registry.models and not registry.refused
+
+
+def test_a_variant_that_misses_its_reference_is_not_served_and_the_others_are(
+        source: Path, caplog: pytest.LogCaptureFixture) -> None:
+    out, manifest = make_variant(source, "int8", frames(2))
+    check_file = source.parent / manifest.check["file"]
+    with np.load(check_file) as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays["output_q"] = arrays["output_q"] + np.float16(0.5)  # as if this CPU's kernels computed other maps
+    np.savez_compressed(check_file, **arrays)
+    saved = json.loads(out.with_suffix(".json").read_text())
+    saved["check"]["sha256"] = sha256_file(check_file)
+    out.with_suffix(".json").write_text(json.dumps(saved))
+    settings = Settings(model_dir=source.parent, intra_op_threads=1, warmup_runs=0)
+    with caplog.at_level("ERROR", logger="service.registry"), TestClient(create_app(settings)) as client:
+        listed = client.get("/v1/models").json()
+        assert client.get("/readyz").status_code == 200  # the float models serve
+    assert [m["name"] for m in listed["models"]] == ["small_rgbd"]
+    assert listed["refused"][0]["name"] == "small_rgbd_int8" and "deviate" in listed["refused"][0]["reason"]
+    lines = [r.getMessage() for r in caplog.records if "small_rgbd_int8" in r.getMessage()]
+    assert len(lines) == 1 and "not served" in lines[0]
