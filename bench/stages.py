@@ -32,13 +32,14 @@ from service.pipeline import decode_frame, grasp_json, model_input, to_frame_pix
 from service.postprocess import decode_grasps
 from service.preprocess import crop_resize, inpaint_depth, normalise_depth, resample_depth
 from service.registry import Registry
+from service.settings import Settings
 
 STAGES = ("parse", "decode", "preprocess", "inference", "postprocess", "geometry", "serialise")
 PREPROCESS_PARTS = ("depth_resample", "depth_inpaint", "depth_normalise", "rgb_resize")
 
 
 def time_request(registry: Registry, body: bytes, content_type: bytes, side: ThreadPoolExecutor,
-                 max_pixels: int, window_px: int) -> dict[str, float]:
+                 settings: Settings) -> dict[str, float]:
     """One request through the pipeline's own functions, each stage timed separately (milliseconds)."""
     ms: dict[str, float] = {}
     last = time.perf_counter()
@@ -51,7 +52,7 @@ def time_request(registry: Registry, body: bytes, content_type: bytes, side: Thr
 
     req = parse_body(body, content_type)
     lap("parse")
-    frame = decode_frame(req, max_pixels, side)
+    frame = decode_frame(req, settings, side)
     model = registry.choose(req.options.mode, frame.rgb is not None)
     lap("decode")
     x, crop = model_input(frame, model)
@@ -63,7 +64,7 @@ def time_request(registry: Registry, body: bytes, content_type: bytes, side: Thr
                           top_k=req.options.top_k, min_quality=req.options.min_quality)
     pixel = [to_frame_pixels(g, crop) for g in found]
     lap("postprocess")
-    grasps = [grasp_json(g, frame, window_px) for g in pixel]
+    grasps = [grasp_json(g, frame, settings.depth_window_px) for g in pixel]
     lap("geometry")
     m = model.manifest
     json.dumps({"grasps": grasps, "frame": "base", "model": {"name": m.name, "sha256": m.sha256}, "timing_ms": ms})
@@ -96,11 +97,10 @@ def in_process(ctx: BenchContext, repeats: int) -> dict:
               "json": [(f.json_body(), b"application/json") for f in ctx.frames]}
     with ThreadPoolExecutor(1) as side:
         for encoding, pairs in bodies.items():
-            time_request(registry, *pairs[0], side, settings.max_pixels, settings.depth_window_px)  # warm-up
+            time_request(registry, *pairs[0], side, settings)  # warm-up
             for _ in tqdm(range(repeats), desc=f"stages {encoding}", unit="round", leave=False):
                 for body, content_type in pairs:
-                    ms = time_request(registry, body, content_type, side, settings.max_pixels,
-                                      settings.depth_window_px)
+                    ms = time_request(registry, body, content_type, side, settings)
                     for stage, value in ms.items():
                         samples[encoding][stage].append(value)
     result = {}

@@ -25,7 +25,7 @@ from starlette.routing import Match
 from service import kserve
 from service.access_log import AccessLog
 from service.errors import ApiError, install_error_handlers
-from service.limits import ApiKey, BodyLimit, ConcurrencyLimit
+from service.limits import ApiKey, BodyLimit, ConcurrencyLimit, ContentEncoding
 from service.metrics import Metrics
 from service.pipeline import GraspPipeline
 from service.registry import Registry
@@ -156,6 +156,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         on_reject=lambda r: reject(r).inc(), max_queue=settings.max_queue,
         max_queue_delay_s=settings.max_queue_delay_ms / 1000,
     )
+    app.add_middleware(ContentEncoding, on_reject=lambda r: reject(r).inc())  # before a slot is taken
     if settings.api_key is not None:
         app.add_middleware(ApiKey, key=settings.api_key.get_secret_value(), on_reject=lambda r: reject(r).inc())
     app.add_middleware(AccessLog, metrics=metrics, route_label=route_label(app))

@@ -41,6 +41,7 @@ class GraspInput:
     intrinsics: Intrinsics
     extrinsics: Extrinsics | None
     options: Options
+    depth_scale_field: str = "depth.depth_scale"  # where depth_scale was sent, for errors that name it
 
 
 def validate_json(model: type[Model], raw: bytes, prefix: str = "") -> Model:
@@ -138,6 +139,7 @@ def from_multipart(body: bytes, content_type: bytes) -> GraspInput:
         intrinsics=meta.intrinsics,
         extrinsics=meta.extrinsics,
         options=meta.options,
+        depth_scale_field="request.depth_scale",
     )
 
 

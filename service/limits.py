@@ -5,6 +5,7 @@
   deadline (408), so slow uploads cannot hold in-flight slots and starve real requests.
 - ConcurrencyLimit admits `max_in_flight` requests to inference routes and queues a few more for a bounded
   time; beyond that it sheds with 503 + Retry-After, so a burst is served and an overload cannot grow latency.
+- ContentEncoding refuses bodies in an encoding the service does not decode (415).
 - ApiKey compares the key in constant time (401 when configured and missing or wrong).
 Rejections are reported through a callback (metrics), never by printing.
 """
@@ -142,6 +143,24 @@ class ConcurrencyLimit:
             self.waiting.popleft().set_result(None)
         else:
             self.in_flight -= 1
+
+
+class ContentEncoding:
+    """A body must arrive as it was sent: one with a Content-Encoding the service does not decode (gzip, br, ...)
+    is refused with 415 rather than read as if it were plain JSON or images."""
+
+    def __init__(self, app: ASGIApp, on_reject: Callable[[str], None]) -> None:
+        self.app, self.on_reject = app, on_reject
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        encoding = header(scope, b"content-encoding") if scope["type"] == "http" else None
+        if encoding is not None and encoding.strip().lower() not in (b"", b"identity"):
+            self.on_reject("unsupported_encoding")
+            await send_error(send, 415, "unsupported_media",
+                             f"content-encoding {encoding.decode('latin-1')!r} is not decoded; send the body as is",
+                             "content-encoding")
+            return
+        await self.app(scope, receive, send)
 
 
 class ApiKey:

@@ -24,6 +24,7 @@ from service.errors import invalid
 from service.geometry import Pinhole, centre_depth, rigid_transform, to_robot, validity
 from service.metrics import Metrics
 from service.overlay import overlay_png
+from service.plausible import check_depth_range, check_principal_point, check_translation
 from service.postprocess import PixelGrasp, decode_grasps, smooth_maps
 from service.preprocess import Crop, NoValidDepth, choose_crop, preprocess, valid_depth_mask
 from service.registry import LoadedModel, Registry
@@ -55,9 +56,10 @@ class Frame:
     request: GraspInput
 
 
-def decode_frame(req: GraspInput, max_pixels: int, side: Executor) -> Frame:
+def decode_frame(req: GraspInput, settings: Settings, side: Executor) -> Frame:
     """Decode and validate; the colour image decodes on a side thread meanwhile (OpenCV releases the GIL)."""
     r = req.rgb
+    max_pixels = settings.max_pixels
     rgb_job = side.submit(decode_rgb, r.data, r.encoding, r.width, r.height, max_pixels) if r is not None else None
     d = req.depth
     try:
@@ -77,19 +79,25 @@ def decode_frame(req: GraspInput, max_pixels: int, side: Executor) -> Frame:
         if declared is not None and declared != actual:
             raise invalid(f"intrinsics {name} {declared} but the image has {actual}", f"intrinsics.{name}",
                           "size_mismatch")
-    if not valid_depth_mask(depth_m).any():
+    valid = valid_depth_mask(depth_m)
+    if not valid.any():
         raise invalid("depth has no valid reading (all zero, NaN or inf)", "depth", "no_valid_depth")
+    check_depth_range(depth_m, valid, settings.max_depth_m,
+                      req.depth_scale_field if req.depth_scale is not None else None)
+    camera = Pinhole(*k.pinhole())
+    check_principal_point(camera.cx, camera.cy, width, height, k.K is not None)
     T = None
     if req.extrinsics is not None:
         try:
             T = rigid_transform(req.extrinsics)
         except ValueError as exc:
             raise invalid(str(exc), "extrinsics", "non_rigid") from exc
+        check_translation(T, settings.max_translation_m)
     else:
         for name in ("workspace", "table_z"):
             if getattr(req.options, name) is not None:
                 raise invalid(f"{name} is in the base frame and needs extrinsics", f"options.{name}")
-    return Frame(depth_m, rgb, Pinhole(*k.pinhole()), T, req)
+    return Frame(depth_m, rgb, camera, T, req)
 
 
 def model_input(frame: Frame, model: LoadedModel) -> tuple[np.ndarray, Crop]:
@@ -176,7 +184,7 @@ class GraspPipeline:
     def _run(self, body: bytes, content_type: bytes, t0: float) -> dict:
         clock = Stopwatch(t0)
         req = parse_body(body, content_type)
-        frame = decode_frame(req, self.settings.max_pixels, self.side)
+        frame = decode_frame(req, self.settings, self.side)
         model = self.registry.choose(req.options.mode, frame.rgb is not None, req.options.model)
         clock.lap("decode")
         x, crop = model_input(frame, model)

@@ -90,6 +90,8 @@ class Workspace(BaseModel):
 
 
 class Options(BaseModel):
+    model_config = ConfigDict(extra="forbid")  # a misspelt option must not be ignored silently
+
     mode: Mode | None = Field(None, description="which model; default: best loaded model for the channels sent")
     model: Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9_.-]+$")] | None = Field(
         None, description="a loaded model by name (see /v1/models), e.g. the int8 variant ugnet_rgbd_int8; "

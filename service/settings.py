@@ -47,6 +47,12 @@ class Settings(BaseSettings):
         32 * 1024 * 1024, ge=1024, description="request body limit (413), counted on the stream"
     )
     max_pixels: int = Field(4096 * 4096, ge=1, description="per-image pixel limit (413), read from the header")
+    max_depth_m: float = Field(
+        10.0, gt=0, description="a frame whose every depth reading lies beyond this is refused (422): wrong scale"
+    )
+    max_translation_m: float = Field(
+        10.0, gt=0, description="extrinsics placing the camera farther than this from the base are refused (422)"
+    )
     depth_window_px: int = Field(5, ge=1, description="side of the window whose median depth is the grasp depth")
     api_key: SecretStr | None = Field(None, description="when set, X-API-Key or 'Authorization: Bearer' must match")
     log_level: str = Field("info", description="python logging level name")

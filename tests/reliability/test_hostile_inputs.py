@@ -165,7 +165,7 @@ def corpus(kit, scene, marker: Path) -> list[tuple[str, str, str, bytes, int]]:
                                                {"fx": 1.0, "fy": 1.0, "cx": 0.0, "cy": 0.0}, T)).encode(), 200),
         ("1x1 rgbd", json.dumps(kit.json_body(np.full((1, 1), 0.4, np.float32), np.zeros((1, 1, 3), np.uint8),
                                               {"fx": 1.0, "fy": 1.0, "cx": 0.0, "cy": 0.0}, T)).encode(), 200),
-        ("1x640 strip", json.dumps(kit.json_body(depth[:1], None, K, T)).encode(), 200),
+        ("1x640 strip", json.dumps(kit.json_body(depth[:1], None, {**K, "cy": 0.0}, T)).encode(), 200),
         # decompression bombs: refused from the header, before any pixel is allocated
         ("30000^2 png bomb", with_depth(png_bomb(BOMB_SIDE)), 413),
         ("30000^2 png bomb as rgb", with_rgb(png_bomb(BOMB_SIDE)), 413),
@@ -195,7 +195,7 @@ def corpus(kit, scene, marker: Path) -> list[tuple[str, str, str, bytes, int]]:
         ("width 2^70", depth_only(bytes(64), encoding="16UC1", width=2**70, height=1), 422),
         ("depth_scale 1e300", with_depth(png, depth_scale=1e300), 422),
         ("depth_scale 1e-320", with_depth(png, depth_scale=1e-320), 422),
-        ("translation 1e308", with_t([[1, 0, 0, 1e308], [0, -1, 0, 0], [0, 0, -1, 1e308], [0, 0, 0, 1]]), 200),
+        ("translation 1e308", with_t([[1, 0, 0, 1e308], [0, -1, 0, 0], [0, 0, -1, 1e308], [0, 0, 0, 1]]), 422),
         ("table_z 1e308", with_options(table_z=1e308), 200),
         # NaN and inf everywhere
         ("nan fx", with_k(fx=nan), 422),
