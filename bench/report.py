@@ -95,7 +95,7 @@ def describe_machine() -> dict[str, Any]:
         flags = next((ln for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith("flags")), "")
     except OSError:
         pass
-    wanted = ("avx2", "avx512f", "avx512_vnni", "amx_int8", "avx512_fp16")
+    wanted = ("avx2", "avx512f", "avx512_vnni", "avx_vnni", "avx512_bf16", "amx_int8", "avx512_fp16")
     affinity = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
     return {
         "cpu": model or platform.processor(), "logical_cpus": os.cpu_count(), "usable_cpus": affinity,
