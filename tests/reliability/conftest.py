@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import importlib.util
 import socket
+import statistics
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from types import SimpleNamespace
 
+import httpx
 import pytest
 
 from bench.server import CHECK_ENV, ServiceProcess
@@ -87,7 +90,19 @@ def status_of(answer: bytes) -> int | None:
     return int(answer[9:12])
 
 
+def service_time_s(url: str, body: dict, runs: int = 3) -> float:
+    """Median wall time of an ordinary /grasp request on this machine, now: the unit that the tests' time bounds
+    are stated in, so that they hold on a slower or busier CPU as they do on a fast one."""
+    times = []
+    with httpx.Client(timeout=60) as http:
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            assert http.post(url + "/grasp", json=body).status_code == 200
+            times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
 @pytest.fixture(scope="session")
 def wire() -> SimpleNamespace:
-    """Raw-socket helpers for test modules (importlib mode gives them no import path to this file)."""
-    return SimpleNamespace(exchange=raw_exchange, status_of=status_of)
+    """Raw-socket and timing helpers for test modules (importlib mode gives them no import path to this file)."""
+    return SimpleNamespace(exchange=raw_exchange, status_of=status_of, service_time_s=service_time_s)

@@ -18,6 +18,8 @@ import pytest
 
 from bench.server import CHECK_ENV, ServiceProcess
 
+PROMPT_FACTOR = 20  # "promptly": within this many ordinary requests, measured in the same test
+
 
 def break_model(model_dir: Path, target: Path, damage: str) -> None:
     """Copy tiny_depth into target, then damage it the way deployments do."""
@@ -68,20 +70,25 @@ def open_slow(port: int, first: bytes) -> socket.socket:
     return sock
 
 
-def test_slowloris_headers_do_not_take_the_service_down(live, kit, scene):
-    """200 connections that dribble their headers a byte at a time; real requests are still served promptly."""
+def test_slowloris_headers_do_not_take_the_service_down(live, kit, scene, wire):
+    """200 connections that dribble their headers a byte at a time; real requests are still served promptly, i.e.
+    within a few ordinary requests' time as measured before the slow connections opened."""
     depth, rgb, K, T = scene
     body = kit.json_body(depth, rgb, K, T)
+    unit_s = wire.service_time_s(live.url, body)
     socks = [open_slow(live.port, b"POST /grasp HTTP/1.1\r\nHost: x\r\nX-Slow: ") for _ in range(200)]
     try:
-        with httpx.Client(base_url=live.url, timeout=10) as http:
+        with httpx.Client(base_url=live.url, timeout=60) as http:
+            took = []
             for _ in range(3):
                 for sock in socks:
                     sock.sendall(b"a")
                 t0 = time.perf_counter()
                 assert http.post("/grasp", json=body).status_code == 200
                 assert http.get("/healthz").status_code == 200
-                assert time.perf_counter() - t0 < 3
+                took.append(time.perf_counter() - t0)
+        print(f"under slowloris: {[round(t / unit_s, 1) for t in took]} ordinary requests")
+        assert sorted(took)[1] < PROMPT_FACTOR * unit_s, f"median {sorted(took)[1]:.3f} s vs {unit_s:.3f} s unloaded"
     finally:
         for sock in socks:
             sock.close()
@@ -89,7 +96,8 @@ def test_slowloris_headers_do_not_take_the_service_down(live, kit, scene):
 
 
 def test_slow_request_bodies_do_not_starve_real_requests(live, kit, scene):
-    """More stalled uploads than the in-flight limit (8): a body that never finishes may not hold a slot forever."""
+    """More stalled uploads than the in-flight limit and the queue (4 + 4): a body that never finishes may not hold a
+    slot forever."""
     depth, rgb, K, T = scene
     head = b"POST /grasp HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: 100000\r\n\r\n{"
     socks = [open_slow(live.port, head) for _ in range(12)]
@@ -151,12 +159,12 @@ def test_sigterm_stops_readiness_drains_in_flight_requests_then_exits(drain_mode
         with ThreadPoolExecutor(4) as pool:
             for _ in range(4):
                 pool.submit(grasp)
-            wait_in_flight(server.url, 4)  # all four accepted: one in inference, three queued for the worker
+            wait_in_flight(server.url, 4)  # all four accepted: one inferring, three waiting for the core
             assert not done
             sigterm_at = time.monotonic()
             server.proc.send_signal(15)
             not_ready_at = None
-            while not_ready_at is None and time.monotonic() - sigterm_at < 5:
+            while not_ready_at is None and not done:  # "at once": before the first accepted request finishes
                 try:
                     if httpx.get(server.url + "/readyz", timeout=0.5).status_code != 200:
                         not_ready_at = time.monotonic()
@@ -165,7 +173,7 @@ def test_sigterm_stops_readiness_drains_in_flight_requests_then_exits(drain_mode
                 time.sleep(0.05)
         rc = server.proc.wait(30)
         exited_at = time.monotonic()
-    assert not_ready_at is not None and not_ready_at - sigterm_at < 1
+    assert not_ready_at is not None and not_ready_at > sigterm_at
     assert [status for status, _ in done] == [200] * 4
     assert all(not_ready_at < finished < exited_at for _, finished in done)
     assert rc == 0

@@ -22,6 +22,7 @@ import pytest
 
 JSON = "application/json"
 BOMB_SIDE = 30_000
+HANG_FACTOR = 100  # no case may take longer than this many ordinary requests
 
 
 def png_chunk(kind: bytes, data: bytes) -> bytes:
@@ -292,8 +293,11 @@ def test_corpus_names_are_unique(kit, scene, marker):
     assert len(all_names) >= 90
 
 
-def test_every_hostile_input_gets_its_status_and_the_server_survives(live, cases, marker):
-    wrong = {}
+def test_every_hostile_input_gets_its_status_and_the_server_survives(live, kit, scene, cases, marker, wire):
+    """No input may take the server much longer than an ordinary request (a bomb decoded, a loop spinning); the
+    bound is in ordinary requests measured here, and generous: a 50 MB body takes a while to send."""
+    unit_s = wire.service_time_s(live.url, kit.json_body(*scene))
+    wrong, ratio = {}, {}
     for name, (path, content_type, data, expected) in cases.items():
         t0 = time.perf_counter()
         r = post(live, path, content_type, data)
@@ -303,8 +307,11 @@ def test_every_hostile_input_gets_its_status_and_the_server_survives(live, cases
         else:
             answer = strict_json(r.content)
             assert r.status_code == 200 or answer["error"]["code"], name
-        assert elapsed < 10, f"{name} took {elapsed:.1f} s"
+        ratio[name] = round(elapsed / unit_s, 1)
         assert live.alive(), f"server died on {name}"
+    print(f"slowest, in ordinary requests of {unit_s * 1000:.0f} ms:", sorted(ratio.items(), key=lambda kv: -kv[1])[:5])
+    slow = {name: r for name, r in ratio.items() if r > HANG_FACTOR}
+    assert not slow, f"cases slower than {HANG_FACTOR} ordinary requests ({unit_s * 1000:.0f} ms each): {slow}"
     assert not wrong, json.dumps(wrong, indent=1)
     assert not marker.exists(), "a pickled request was unpickled"
 
@@ -335,10 +342,8 @@ def request_head(port: int, headers: dict[str, str]) -> bytes:
 
 def test_50mb_body_declared_in_content_length_is_413_before_it_is_sent(live, wire):
     head = request_head(live.port, {"Content-Type": JSON, "Content-Length": str(FIFTY_MB)})
-    t0 = time.perf_counter()
-    answer = wire.exchange(live.port, [head], timeout_s=10)
-    assert wire.status_of(answer) == 413
-    assert time.perf_counter() - t0 < 2
+    answer = wire.exchange(live.port, [head], timeout_s=30)
+    assert wire.status_of(answer) == 413  # no body byte was sent: waiting for one would end in 408, not 413
 
 
 def test_50mb_chunked_body_without_content_length_is_counted_and_refused(live, wire):

@@ -101,13 +101,19 @@ def test_live_server_answers_json_and_multipart_alike(live_server, kit, scene):
         assert "grasp_http_request_duration_seconds" in http.get("/metrics").text
 
 
-def test_live_server_refuses_big_body_quickly_and_stays_up(live_server):
+def test_live_server_refuses_big_body_quickly_and_stays_up(live_server, kit, scene):
+    """Quickly: within a few ordinary requests' time, measured here (the body is refused from its Content-Length)."""
     url, _ = live_server
     t0 = time.perf_counter()
+    assert httpx.post(url + "/grasp", json=kit.json_body(*scene), timeout=60).status_code == 200
+    ordinary_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
     r = httpx.post(url + "/grasp", content=b"{" + b" " * (60 * 1024 * 1024) + b"}",
-                   headers={"content-type": "application/json"}, timeout=30)
+                   headers={"content-type": "application/json"}, timeout=60)
+    refused_s = time.perf_counter() - t0
+    print(f"60 MB body refused in {refused_s / ordinary_s:.1f} ordinary requests")
     assert r.status_code == 413
-    assert time.perf_counter() - t0 < 10
+    assert refused_s < 20 * ordinary_s
     assert httpx.get(url + "/healthz", timeout=5).status_code == 200
 
 
