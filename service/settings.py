@@ -16,6 +16,11 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parent / "models"
 
 
+def usable_cpus() -> int:
+    """CPUs this process may run on (a pinned container or `taskset` sees fewer than the host has)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
 class Settings(BaseSettings):
     """Environment variables: GRASP_MODEL_DIR, GRASP_INTRA_OP_THREADS, GRASP_API_KEY, ... (field name, upper case)."""
 
@@ -23,7 +28,7 @@ class Settings(BaseSettings):
 
     model_dir: Path = Field(DEFAULT_MODEL_DIR, description="folder holding NAME.onnx + NAME.json pairs")
     intra_op_threads: int = Field(
-        default_factory=lambda: os.cpu_count() or 1, ge=1,
+        default_factory=lambda: usable_cpus(), ge=1,
         description="cores for inference: a lone request's inference uses them all, concurrent ones one each",
     )
     device: Literal["auto", "cpu", "cuda"] = Field(
