@@ -28,7 +28,7 @@ class Settings(BaseSettings):
 
     model_dir: Path = Field(DEFAULT_MODEL_DIR, description="folder holding NAME.onnx + NAME.json pairs")
     intra_op_threads: int = Field(
-        default_factory=lambda: usable_cpus(), ge=1,
+        default_factory=usable_cpus, ge=1,
         description="cores for inference: a lone request's inference uses them all, concurrent ones one each",
     )
     device: Literal["auto", "cpu", "cuda"] = Field(
