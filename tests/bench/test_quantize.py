@@ -145,3 +145,10 @@ def test_a_variant_that_misses_its_reference_is_not_served_and_the_others_are(
     assert listed["refused"][0]["name"] == "small_rgbd_int8" and "deviate" in listed["refused"][0]["reason"]
     lines = [r.getMessage() for r in caplog.records if "small_rgbd_int8" in r.getMessage()]
     assert len(lines) == 1 and "not served" in lines[0]
+
+
+def test_a_variant_whose_check_file_is_missing_is_a_problem_not_a_silent_skip(source: Path) -> None:
+    out, manifest = make_variant(source, "int8", frames(2))
+    (source.parent / manifest.check["file"]).unlink()
+    registry = Registry.load(source.parent, Settings(model_dir=source.parent, intra_op_threads=1, warmup_runs=0))
+    assert not registry.ready and any("reference check file missing" in p for p in registry.problems)
