@@ -124,19 +124,18 @@ def open_sessions(onnx_path: Path, settings: Settings) -> dict[int, ort.Inferenc
     return sessions
 
 
-def load_model(manifest_path: Path, settings: Settings, cores: Cores | None = None) -> LoadedModel:
+def load_model(manifest_path: Path, settings: Settings, cores: Cores) -> LoadedModel:
     manifest = Manifest.load(manifest_path)
     onnx_path = manifest.verify(manifest_path)
     sessions = open_sessions(onnx_path, settings)
-    for session in set(sessions.values()):
-        check_signature(session, manifest)
-    model = LoadedModel(manifest, sessions, onnx_path, cores or Cores(settings.intra_op_threads))
     names = manifest.output_names
     blank = {manifest.input_name: np.zeros((1, manifest.n_channels, manifest.input_size, manifest.input_size),
                                            np.float32)}
     for session in set(sessions.values()):
+        check_signature(session, manifest)
         for _ in range(settings.warmup_runs):
             session.run(names, blank)
+    model = LoadedModel(manifest, sessions, onnx_path, cores)
     selfcheck.verify(manifest, manifest_path, lambda x: model.session.run(names, {manifest.input_name: x}))
     return model
 
