@@ -88,7 +88,7 @@ class ConcurrencyLimit:
 
     def __init__(
         self, app: ASGIApp, max_in_flight: int, retry_after_s: int, on_reject: Callable[[str], None],
-        max_queue: int = 0, max_queue_delay_s: float = 0.0,
+        max_queue: int, max_queue_delay_s: float,
     ) -> None:
         self.app, self.max_in_flight, self.retry_after_s, self.on_reject = app, max_in_flight, retry_after_s, on_reject
         self.max_queue, self.max_queue_delay_s = max_queue, max_queue_delay_s
