@@ -213,7 +213,7 @@ def add_routes(app: FastAPI, settings: Settings, metrics: Metrics) -> None:
                 {
                     "name": m.name, "mode": m.manifest.mode, "version": m.manifest.version, "sha256": m.manifest.sha256,
                     "channels": m.manifest.channels, "input_size": m.manifest.input_size, "arch": m.manifest.arch,
-                    "parameters": m.manifest.parameters, "provider": m.provider,
+                    "parameters": m.manifest.parameters, "provider": m.provider, "speedup_vs_source": m.speedup,
                     "default_for": [k for k, d in defaults.items() if d is m],
                     "manifest": m.manifest.to_dict(),
                 }

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
-from service import selfcheck
+from service import selfcheck, variants
 from service.cores import Cores
 from service.errors import invalid
 from service.manifest import Manifest, ManifestError
@@ -29,14 +29,23 @@ log = logging.getLogger("service.registry")
 PREFERENCE = {True: ("rgbd", "grey_depth", "depth"), False: ("depth",)}
 
 
-def held_out_accuracy(manifest: Manifest) -> float:
-    """Top-1 on unseen objects as the manifest records it (image-wise if that is all there is); -1 if neither."""
-    evaluation = manifest.evaluation or {}
+def recorded_top1(evaluation: dict) -> float:
+    """Top-1 on unseen objects as recorded (image-wise if that is all there is); -1 if neither."""
     for split in ("object_wise", "image_wise"):
         value = (evaluation.get(split) or {}).get("top1_accuracy")
         if isinstance(value, int | float):
             return float(value)
     return -1.0
+
+
+def held_out_accuracy(manifest: Manifest) -> float:
+    """The manifest's held-out top-1; a variant's is its source's less the cost it measured (-1: unknown), never
+    more than its source's: a variant that measured better did so by chance."""
+    evaluation = manifest.evaluation or {}
+    if "source_evaluation" not in evaluation:
+        return recorded_top1(evaluation)
+    source, cost = recorded_top1(evaluation["source_evaluation"] or {}), variants.cost_points(manifest)
+    return source - max(cost, 0.0) / 100 if source >= 0 and cost is not None else -1.0
 
 
 @dataclass
@@ -45,10 +54,16 @@ class LoadedModel:
     sessions: dict[int, ort.InferenceSession]  # by intra-op threads: all cores, and 1 for concurrent requests
     onnx_path: Path
     cores: Cores
+    speedup: float | None = None  # a variant's speed over its source's on this CPU, timed at start-up
 
     @property
     def name(self) -> str:
         return self.manifest.name
+
+    @property
+    def preferred(self) -> bool:
+        """A variant that serves its mode in place of its source here (see `service.variants`)."""
+        return self.speedup is not None and self.speedup >= variants.MIN_SPEEDUP
 
     @property
     def session(self) -> ort.InferenceSession:
@@ -167,20 +182,35 @@ class Registry:
                 registry.problems.append(f"{path.name}: duplicate model name {model.name!r}")
                 continue
             registry.models[model.name] = model
+        if settings.variant_timing_runs:
+            registry.time_variants(settings.variant_timing_runs)
         for problem in registry.problems:
             log.error("model not loaded: %s", problem)
         for model in registry.models.values():
             log.info("model ready: %s (%s, sha256 %s)", model.name, model.manifest.mode, model.manifest.sha256[:12])
         return registry
 
+    def time_variants(self, runs: int) -> None:
+        """Time each variant whose accuracy cost is small enough against its loaded source, one log line each."""
+        for model in self.models.values():
+            source = self.models.get(model.manifest.training.get("source_model", ""))
+            if source is None or not variants.eligible(model.manifest):
+                continue
+            model.speedup = variants.speedup(source.session, model.session, model.manifest, runs)
+            log.info("%s: %.2fx the speed of %s on this CPU for %.2f points of top-1: %s", model.name, model.speedup,
+                     source.name, variants.cost_points(model.manifest),
+                     f"serves mode {model.manifest.mode}" if model.preferred else f"{source.name} serves")
+
     @property
     def ready(self) -> bool:
         return bool(self.models) and not self.problems
 
     def by_mode(self, mode: str) -> LoadedModel | None:
-        """The model of that mode, the float32 original before its variants (int8, fp16), whatever the names."""
+        """The model of that mode: a variant that earned it on this CPU, else the float32 original, whatever the
+        names."""
         fitting = [m for m in self.models.values() if m.manifest.mode == mode]
-        return min(fitting, key=lambda m: m.manifest.training.get("variant") is not None, default=None)
+        return min(fitting, key=lambda m: (not m.preferred, m.manifest.training.get("variant") is not None),
+                   default=None)
 
     def default_for(self, has_rgb: bool) -> LoadedModel | None:
         """The best model for the channels sent: highest held-out accuracy among the modes they can feed."""

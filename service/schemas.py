@@ -254,6 +254,10 @@ class ModelInfo(BaseModel):
     arch: str
     parameters: int
     provider: str = Field(description="onnxruntime execution provider in use: CPUExecutionProvider or CUDA...")
+    speedup_vs_source: float | None = Field(
+        None, description="a variant's speed over its float32 source on this CPU, timed at start-up (>= 1.5: it "
+        "serves its mode)"
+    )
     default_for: list[str] = Field(description="channel sets for which this model is the default")
     manifest: dict = Field(description="the full manifest: preprocessing, training data, measured accuracy")
 

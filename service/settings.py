@@ -38,6 +38,10 @@ class Settings(BaseSettings):
         False, description="let idle ORT threads spin; off by default: spinning starves the decode and pre/post work"
     )
     warmup_runs: int = Field(2, ge=0, description="session.run calls per model before /readyz turns true")
+    variant_timing_runs: int = Field(
+        5, ge=0, description="timed runs of each variant (int8) and its source at start-up: a variant at least 1.5x "
+        "as fast on this CPU, at <= 1 point of top-1, serves its mode; 0: sources always serve"
+    )
     max_in_flight: int = Field(
         4, ge=1, description="requests processed at once on inference routes; two per core lets decoding overlap "
         "the inferences"
