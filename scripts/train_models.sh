@@ -37,6 +37,9 @@ for mode in rgbd grey_depth depth; do
   "$PY" -m model_export export --checkpoint "$run/best.pt" --out "service/models/ugnet_$mode.onnx" \
     --evaluation "$run/image_wise.json" "$run/object_wise.json"
 done
-# The int8 variant of the RGB-D model, calibrated on training frames, with its accuracy cost on the test split.
-"$PY" -m model_export quantize --onnx service/models/ugnet_rgbd.onnx --data "$DATA" --split runs/ugnet_rgbd/split.json \
-  --eval-data "$DATA" --variants int8
+# The int8 variant of every model, calibrated on training frames, with its accuracy cost on the test split and its
+# load-time reference check; the service serves it in place of its source only where it is >= 1.5x as fast.
+for mode in rgbd grey_depth depth; do
+  "$PY" -m model_export quantize --onnx "service/models/ugnet_$mode.onnx" --data "$DATA" \
+    --split "runs/ugnet_$mode/split.json" --eval-data "$DATA" --variants int8
+done

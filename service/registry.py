@@ -197,7 +197,7 @@ class Registry:
             if source is None or not variants.eligible(model.manifest):
                 continue
             model.speedup = variants.speedup(source.session, model.session, model.manifest, runs)
-            log.info("%s: %.2fx the speed of %s on this CPU for %.2f points of top-1: %s", model.name, model.speedup,
+            log.info("%s: %.2fx the speed of %s on this CPU, top-1 cost %.2f points: %s", model.name, model.speedup,
                      source.name, variants.cost_points(model.manifest),
                      f"serves mode {model.manifest.mode}" if model.preferred else f"{source.name} serves")
 
