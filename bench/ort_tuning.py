@@ -4,7 +4,7 @@ One factor at a time away from the service's own options (`service.registry.sess
 threads, thread spinning, graph optimisation level, CPU memory arena, sequential vs parallel execution, and a
 fixed batch dimension. All sessions live side by side and are run in interleaved rounds, so load drifting on a
 shared machine spreads over every configuration alike. Also measured: throughput of one 2-thread session vs
-two concurrent callers on 1-thread sessions (what `inference_workers` = 2 would give), session start-up with and
+two concurrent callers on 1-thread sessions (what the service runs for concurrent requests), session start-up with and
 without a saved optimised model, and RSS after a large batch (does the arena ratchet; does a fixed shape stop it),
 each memory probe in a fresh process so one does not inherit another's heap.
 """
