@@ -9,6 +9,7 @@ lone request) and, on a multi-core CPU, a single-thread one (for concurrent requ
 
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -89,8 +90,17 @@ class LoadedModel:
         return {n: np.concatenate([r[k] for r in runs]) if len(runs) > 1 else runs[0][k] for k, n in enumerate(names)}
 
 
+@functools.cache
+def shared_cpu_arena() -> None:
+    """One CPU memory arena for every session of the process, registered once. Each session would otherwise keep
+    its own: two sessions per model (all cores, one thread) for seven models held 932 MiB after loading, 300 shared."""
+    info = ort.OrtMemoryInfo("Cpu", ort.OrtAllocatorType.ORT_ARENA_ALLOCATOR, 0, ort.OrtMemType.DEFAULT)
+    ort.create_and_register_allocator(info, ort.OrtArenaCfg(0, -1, -1, -1))
+
+
 def session_options(settings: Settings, threads: int | None = None) -> ort.SessionOptions:
     """Explicit threads: ORT would otherwise size its pool to the host, oversubscribing a pinned container."""
+    shared_cpu_arena()
     options = ort.SessionOptions()
     options.intra_op_num_threads = threads or settings.intra_op_threads
     options.inter_op_num_threads = 1
@@ -98,6 +108,7 @@ def session_options(settings: Settings, threads: int | None = None) -> ort.Sessi
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     options.add_session_config_entry("session.intra_op.allow_spinning", "1" if settings.allow_spinning else "0")
     options.add_session_config_entry("session.inter_op.allow_spinning", "0")
+    options.add_session_config_entry("session.use_env_allocators", "1")
     return options
 
 
