@@ -25,7 +25,7 @@ from starlette.routing import Match
 from service import kserve, viewer
 from service.access_log import AccessLog
 from service.errors import ApiError, install_error_handlers
-from service.limits import OPEN_PATHS, ApiKey, BodyLimit, ConcurrencyLimit
+from service.limits import OPEN_PATHS, ApiKey, BodyLimit, ConcurrencyLimit, ContentEncoding
 from service.metrics import Metrics
 from service.pipeline import GraspPipeline
 from service.registry import Registry
@@ -113,10 +113,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         registry = await asyncio.to_thread(Registry.load, settings.model_dir, settings)
-        # One thread per admitted request: decoding and pre/postprocessing of the next requests overlap the one
-        # inferring; the models' shared semaphore keeps ORT itself to `inference_workers` at a time.
-        executor = ThreadPoolExecutor(max(settings.max_in_flight, settings.inference_workers),
-                                      thread_name_prefix="grasp-worker")
+        # One thread per admitted request: decoding and pre/postprocessing of the next requests overlap the ones
+        # inferring; the registry's `Cores` keeps ORT's threads to the cores.
+        executor = ThreadPoolExecutor(settings.max_in_flight, thread_name_prefix="grasp-worker")
         loop = asyncio.get_running_loop()
 
         async def run_in_worker(fn: Callable, *args: Any) -> Any:
@@ -155,8 +154,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                        timeout_s=settings.body_timeout_s)
     app.add_middleware(
         ConcurrencyLimit, max_in_flight=settings.max_in_flight, retry_after_s=settings.retry_after_s,
-        on_reject=lambda r: reject(r).inc(),
+        on_reject=lambda r: reject(r).inc(), max_queue=settings.max_queue,
+        max_queue_delay_s=settings.max_queue_delay_ms / 1000,
     )
+    app.add_middleware(ContentEncoding, on_reject=lambda r: reject(r).inc())  # before a slot is taken
     if settings.api_key is not None:
         app.add_middleware(ApiKey, key=settings.api_key.get_secret_value(), on_reject=lambda r: reject(r).inc(),
                            open_paths=OPEN_PATHS | viewer.PUBLIC_PATHS)
@@ -205,7 +206,8 @@ def add_routes(app: FastAPI, settings: Settings, metrics: Metrics) -> None:
 
     @app.get("/v1/models", response_model=ModelList, responses=error_responses(401), tags=["operations"])
     async def models(request: Request) -> dict:
-        """Loaded models with their manifests: mode, input size, training data, measured accuracy."""
+        """Loaded models with their manifests (mode, input size, training data, measured accuracy) and execution
+        provider; models that failed their load-time check on this CPU are listed apart with the reason."""
         registry: Registry = request.app.state.registry
         defaults = {"rgb+depth": registry.default_for(True), "depth": registry.default_for(False)}
         return {
@@ -213,10 +215,11 @@ def add_routes(app: FastAPI, settings: Settings, metrics: Metrics) -> None:
                 {
                     "name": m.name, "mode": m.manifest.mode, "version": m.manifest.version, "sha256": m.manifest.sha256,
                     "channels": m.manifest.channels, "input_size": m.manifest.input_size, "arch": m.manifest.arch,
-                    "parameters": m.manifest.parameters,
+                    "parameters": m.manifest.parameters, "provider": m.provider, "speedup_vs_source": m.speedup,
                     "default_for": [k for k, d in defaults.items() if d is m],
                     "manifest": m.manifest.to_dict(),
                 }
                 for m in registry.models.values()
-            ]
+            ],
+            "refused": [{"name": name, "reason": reason} for name, reason in sorted(registry.refused.items())],
         }

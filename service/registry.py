@@ -3,13 +3,14 @@
 A model is trusted only through its manifest: the sha256 must match the ONNX bytes and the session's input and
 outputs must match the names, channels and size the manifest declares. Anything wrong is a `problem` (one log
 line each); the app is ready only when there is at least one model and no problem, so a broken deployment
-fails its readiness probe instead of quietly serving a fallback.
+fails its readiness probe instead of quietly serving a fallback. Each model has a session using all cores (for a
+lone request) and, on a multi-core CPU, a single-thread one (for concurrent requests); `Cores` picks per inference.
 """
 
 from __future__ import annotations
 
+import functools
 import logging
-import threading
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -17,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
+from service import selfcheck, variants
+from service.cores import Cores
 from service.errors import invalid
 from service.manifest import Manifest, ManifestError
 from service.settings import Settings
@@ -27,14 +30,23 @@ log = logging.getLogger("service.registry")
 PREFERENCE = {True: ("rgbd", "grey_depth", "depth"), False: ("depth",)}
 
 
-def held_out_accuracy(manifest: Manifest) -> float:
-    """Top-1 on unseen objects as the manifest records it (image-wise if that is all there is); -1 if neither."""
-    evaluation = manifest.evaluation or {}
+def recorded_top1(evaluation: dict) -> float:
+    """Top-1 on unseen objects as recorded (image-wise if that is all there is); -1 if neither."""
     for split in ("object_wise", "image_wise"):
         value = (evaluation.get(split) or {}).get("top1_accuracy")
         if isinstance(value, int | float):
             return float(value)
     return -1.0
+
+
+def held_out_accuracy(manifest: Manifest) -> float:
+    """The manifest's held-out top-1; a variant's is its source's less the cost it measured (-1: unknown), never
+    more than its source's: a variant that measured better did so by chance."""
+    evaluation = manifest.evaluation or {}
+    if "source_evaluation" not in evaluation:
+        return recorded_top1(evaluation)
+    source, cost = recorded_top1(evaluation["source_evaluation"] or {}), variants.cost_points(manifest)
+    return source - max(cost, 0.0) / 100 if source >= 0 and cost is not None else -1.0
 
 
 def closed_loop_success(manifest: Manifest) -> float:
@@ -53,13 +65,29 @@ def default_rank(manifest: Manifest) -> tuple[float, float]:
 @dataclass
 class LoadedModel:
     manifest: Manifest
-    session: ort.InferenceSession
+    sessions: dict[int, ort.InferenceSession]  # by intra-op threads: all cores, and 1 for concurrent requests
     onnx_path: Path
-    slots: threading.Semaphore = field(default_factory=lambda: threading.BoundedSemaphore(1))
+    cores: Cores
+    speedup: float | None = None  # a variant's speed over its source's on this CPU, timed at start-up
 
     @property
     def name(self) -> str:
         return self.manifest.name
+
+    @property
+    def preferred(self) -> bool:
+        """A variant that serves its mode in place of its source here (see `service.variants`)."""
+        return self.speedup is not None and self.speedup >= variants.MIN_SPEEDUP
+
+    @property
+    def session(self) -> ort.InferenceSession:
+        """The session a lone request runs on (all cores)."""
+        return self.sessions[max(self.sessions)]
+
+    @property
+    def provider(self) -> str:
+        """The execution provider onnxruntime actually uses (it falls back to the CPU if CUDA cannot start)."""
+        return self.session.get_providers()[0]
 
     def infer(self, batch: np.ndarray) -> dict[str, np.ndarray]:
         """[N, C, S, S] float32 -> {output name: [N, 1, S, S]}.
@@ -69,20 +97,31 @@ class LoadedModel:
         and on a CPU a batch is no faster than its frames in turn.
         """
         names = self.manifest.output_names
-        with self.slots:  # at most `inference_workers` sessions compute at once; decoding runs around them
-            runs = [self.session.run(names, {self.manifest.input_name: batch[i : i + 1]}) for i in range(len(batch))]
+        with self.cores.claim() as threads:  # decoding and pre/postprocessing of other requests run around it
+            session = self.sessions[threads]
+            runs = [session.run(names, {self.manifest.input_name: batch[i : i + 1]}) for i in range(len(batch))]
         return {n: np.concatenate([r[k] for r in runs]) if len(runs) > 1 else runs[0][k] for k, n in enumerate(names)}
 
 
-def session_options(settings: Settings) -> ort.SessionOptions:
+@functools.cache
+def shared_cpu_arena() -> None:
+    """One CPU memory arena for every session of the process, registered once. Each session would otherwise keep
+    its own: two sessions per model (all cores, one thread) for seven models held 932 MiB after loading, 300 shared."""
+    info = ort.OrtMemoryInfo("Cpu", ort.OrtAllocatorType.ORT_ARENA_ALLOCATOR, 0, ort.OrtMemType.DEFAULT)
+    ort.create_and_register_allocator(info, ort.OrtArenaCfg(0, -1, -1, -1))
+
+
+def session_options(settings: Settings, threads: int | None = None) -> ort.SessionOptions:
     """Explicit threads: ORT would otherwise size its pool to the host, oversubscribing a pinned container."""
+    shared_cpu_arena()
     options = ort.SessionOptions()
-    options.intra_op_num_threads = settings.intra_op_threads
+    options.intra_op_num_threads = threads or settings.intra_op_threads
     options.inter_op_num_threads = 1
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     options.add_session_config_entry("session.intra_op.allow_spinning", "1" if settings.allow_spinning else "0")
     options.add_session_config_entry("session.inter_op.allow_spinning", "0")
+    options.add_session_config_entry("session.use_env_allocators", "1")
     return options
 
 
@@ -100,18 +139,43 @@ def check_signature(session: ort.InferenceSession, manifest: Manifest) -> None:
         raise ManifestError(f"model lacks outputs {missing}")
 
 
-def load_model(manifest_path: Path, settings: Settings, slots: threading.Semaphore | None = None) -> LoadedModel:
-    manifest = Manifest.load(manifest_path)
-    onnx_path = manifest.verify(manifest_path)
+def providers(device: str) -> list[str]:
+    """CUDA first when asked for or when this onnxruntime build has it (the onnxruntime-gpu extra), CPU always."""
+    cuda = device == "cuda" or (device == "auto" and "CUDAExecutionProvider" in ort.get_available_providers())
+    return ["CUDAExecutionProvider", "CPUExecutionProvider"] if cuda else ["CPUExecutionProvider"]
+
+
+def open_session(onnx_path: Path, options: ort.SessionOptions, device: str) -> ort.InferenceSession:
     try:
-        session = ort.InferenceSession(str(onnx_path), session_options(settings), providers=["CPUExecutionProvider"])
+        return ort.InferenceSession(str(onnx_path), options, providers=providers(device))
     except Exception as exc:  # onnxruntime raises its own untyped errors for unreadable graphs
         raise ManifestError(f"{onnx_path}: onnxruntime cannot open it: {exc}") from exc
-    check_signature(session, manifest)
-    model = LoadedModel(manifest, session, onnx_path, slots or threading.BoundedSemaphore(settings.inference_workers))
-    blank = np.zeros((1, manifest.n_channels, manifest.input_size, manifest.input_size), np.float32)
-    for _ in range(settings.warmup_runs):
-        model.infer(blank)
+
+
+def open_sessions(onnx_path: Path, settings: Settings) -> dict[int, ort.InferenceSession]:
+    """Sessions by intra-op threads: all cores, plus one thread on a multi-core CPU; a GPU session serves both."""
+    wide = open_session(onnx_path, session_options(settings), settings.device)
+    if wide.get_providers()[0] != "CPUExecutionProvider":
+        return dict.fromkeys({1, settings.intra_op_threads}, wide)
+    sessions = {settings.intra_op_threads: wide}
+    if settings.intra_op_threads > 1:
+        sessions[1] = open_session(onnx_path, session_options(settings, 1), "cpu")
+    return sessions
+
+
+def load_model(manifest_path: Path, settings: Settings, cores: Cores) -> LoadedModel:
+    manifest = Manifest.load(manifest_path)
+    onnx_path = manifest.verify(manifest_path)
+    sessions = open_sessions(onnx_path, settings)
+    names = manifest.output_names
+    blank = {manifest.input_name: np.zeros((1, manifest.n_channels, manifest.input_size, manifest.input_size),
+                                           np.float32)}
+    for session in set(sessions.values()):
+        check_signature(session, manifest)
+        for _ in range(settings.warmup_runs):
+            session.run(names, blank)
+    model = LoadedModel(manifest, sessions, onnx_path, cores)
+    selfcheck.verify(manifest, manifest_path, lambda x: model.session.run(names, {manifest.input_name: x}))
     return model
 
 
@@ -119,38 +183,58 @@ def load_model(manifest_path: Path, settings: Settings, slots: threading.Semapho
 class Registry:
     models: dict[str, LoadedModel] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
+    cores: Cores = field(default_factory=lambda: Cores(1))
+    refused: dict[str, str] = field(default_factory=dict)  # model name -> why it is not served (a failed check)
 
     @classmethod
     def load(cls, model_dir: Path, settings: Settings) -> Registry:
-        registry = cls()
-        slots = threading.BoundedSemaphore(settings.inference_workers)  # shared: the cores are, whichever model
+        registry = cls(cores=Cores(settings.intra_op_threads))  # shared: the cores are, whichever model infers
         manifests = sorted(Path(model_dir).glob("*.json")) if Path(model_dir).is_dir() else []
         if not manifests:
             registry.problems.append(f"no model manifests (*.json beside *.onnx) in {model_dir}")
         for path in manifests:
             try:
-                model = load_model(path, settings, slots)
+                model = load_model(path, settings, registry.cores)
             except ManifestError as exc:
                 registry.problems.append(f"{path.name}: {exc}")
+                continue
+            except selfcheck.CheckFailed as exc:  # the other models serve; this one never answers wrongly
+                registry.refused[exc.model] = exc.reason
+                log.error("model not served: %s", exc)
                 continue
             if model.name in registry.models:
                 registry.problems.append(f"{path.name}: duplicate model name {model.name!r}")
                 continue
             registry.models[model.name] = model
+        if settings.variant_timing_runs:
+            registry.time_variants(settings.variant_timing_runs)
         for problem in registry.problems:
             log.error("model not loaded: %s", problem)
         for model in registry.models.values():
             log.info("model ready: %s (%s, sha256 %s)", model.name, model.manifest.mode, model.manifest.sha256[:12])
         return registry
 
+    def time_variants(self, runs: int) -> None:
+        """Time each variant whose accuracy cost is small enough against its loaded source, one log line each."""
+        for model in self.models.values():
+            source = self.models.get(model.manifest.training.get("source_model", ""))
+            if source is None or not variants.eligible(model.manifest):
+                continue
+            model.speedup = variants.speedup(source.session, model.session, model.manifest, runs)
+            log.info("%s: %.2fx the speed of %s on this CPU, top-1 cost %.2f points: %s", model.name, model.speedup,
+                     source.name, variants.cost_points(model.manifest),
+                     f"serves mode {model.manifest.mode}" if model.preferred else f"{source.name} serves")
+
     @property
     def ready(self) -> bool:
         return bool(self.models) and not self.problems
 
     def by_mode(self, mode: str) -> LoadedModel | None:
-        """The model of that mode, the float32 original before its variants (int8, fp16), whatever the names."""
+        """The model of that mode: a variant that earned it on this CPU, else the float32 original, whatever the
+        names."""
         fitting = [m for m in self.models.values() if m.manifest.mode == mode]
-        return min(fitting, key=lambda m: m.manifest.training.get("variant") is not None, default=None)
+        return min(fitting, key=lambda m: (not m.preferred, m.manifest.training.get("variant") is not None),
+                   default=None)
 
     def default_for(self, has_rgb: bool) -> LoadedModel | None:
         """The best model for the channels sent: highest held-out accuracy among the modes they can feed."""

@@ -92,6 +92,8 @@ class Workspace(BaseModel):
 
 
 class Options(BaseModel):
+    model_config = ConfigDict(extra="forbid")  # a misspelt option must not be ignored silently
+
     mode: Mode | None = Field(None, description="which model; default: best loaded model for the channels sent")
     model: Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9_.-]+$")] | None = Field(
         None, description="a loaded model by name (see /v1/models), e.g. the int8 variant ugnet_rgbd_int8; "
@@ -253,12 +255,23 @@ class ModelInfo(BaseModel):
     input_size: int
     arch: str
     parameters: int
+    provider: str = Field(description="onnxruntime execution provider in use: CPUExecutionProvider or CUDA...")
+    speedup_vs_source: float | None = Field(
+        None, description="a variant's speed over its float32 source on this CPU, timed at start-up (>= 1.5: it "
+        "serves its mode)"
+    )
     default_for: list[str] = Field(description="channel sets for which this model is the default")
     manifest: dict = Field(description="the full manifest: preprocessing, training data, measured accuracy")
 
 
+class RefusedModel(BaseModel):
+    name: str
+    reason: str = Field(description="why it is not served, e.g. its outputs deviate from its reference on this CPU")
+
+
 class ModelList(BaseModel):
     models: list[ModelInfo]
+    refused: list[RefusedModel] = Field(default_factory=list, description="models found but not served")
 
 
 class V2Error(BaseModel):
