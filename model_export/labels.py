@@ -4,7 +4,8 @@ Q = 1 on the middle third of each positive rectangle along its opening (paper, G
 middle third of each tested failure; cos 2phi, sin 2phi and width are painted on the positive pixels only (their
 losses are taken there alone). The width value is given per rectangle in units of the width map (the chord over
 `width_max_m` for metric models, the opening over `width_scale_px` for paper ones), so target and decoder share
-one scale. Where positives overlap, the first keeps its width: no later label overwrites an earlier one's.
+one scale. Where positives overlap, the first keeps its angle and width: no later label overwrites an
+earlier one's (`example.target_maps` passes them narrowest first).
 
 Weighting: a pixel no grasp was tested at is not a certain failure. Tested pixels (positive or negative) weigh 1;
 untested pixels on or near an object (`near`, None = everywhere) weigh `unlabelled_weight`; untested pixels far

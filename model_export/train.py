@@ -5,7 +5,8 @@ cos 2phi, sin 2phi and width errors are taken on positive pixels only, so only t
 
 Writes into the run folder: `split.json` (the images used), `last.pt` (every epoch and every
 `checkpoint_every` steps, so long CPU epochs can be resumed mid-way), `best.pt` (best validation
-top-1 accuracy, ties broken by validation loss), `metrics.json` (one record per epoch or stop)
+top-1 accuracy, ties broken by validation loss), `metrics.json` (one record per validation: every epoch, or every
+`val_every` steps when that is set, and at the stop)
 and `curves.png`. Batch order is a seeded permutation per epoch and augmentation is seeded per
 (epoch, image), so a resumed run sees the batches the uninterrupted run would have seen.
 """
@@ -294,7 +295,9 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         bar.close()
         if not stopped:
             progress.update(epoch=epoch + 1, step_in_epoch=0)
-        if not history or history[-1]["global_step"] != progress["global_step"]:  # not validated at this step yet
+        finished = cfg.max_steps is not None and progress["global_step"] >= cfg.max_steps
+        due = not cfg.val_every or finished or progress["epoch"] >= cfg.epochs  # with --val-every: by steps only
+        if due and (not history or history[-1]["global_step"] != progress["global_step"]):  # not validated yet
             record(epoch_losses, started, len(batches))
         checkpoint(last_path)
         if cfg.max_steps is not None and progress["global_step"] >= cfg.max_steps:

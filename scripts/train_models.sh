@@ -11,19 +11,21 @@ IMAGES=${IMAGES:-4000}
 TEST_IMAGES=${TEST_IMAGES:-400}
 SEED=${SEED:-2026}
 STEPS_RGBD=${STEPS_RGBD:-3000}
-STEPS_FT=${STEPS_FT:-800}
+STEPS_FT=${STEPS_FT:-500}
 BATCH=${BATCH:-8}
 TRAIN_CROP=${TRAIN_CROP:-160}
 DATA=data/synth
 OBJECT_TEST=data/synth_test_objects
-TRAIN=(--epochs 1000 --batch-size "$BATCH" --train-crop "$TRAIN_CROP" --bf16 --val-every 500 --lr-schedule cosine
+TRAIN=(--epochs 1000 --batch-size "$BATCH" --train-crop "$TRAIN_CROP" --bf16 --val-every 750 --lr-schedule cosine
        --resume)
 
 # Training images come from the train object split; the object-wise test set from objects never trained on
 # (pybullet_data random_urdfs ids ending in 0, sized to fit the gripper), the objects the closed-loop trials use.
-"$PY" -m sim_harness dataset --out "$DATA" --images "$IMAGES" --seed "$SEED" --workers 2
+# (The shipped models' data: 96 antipodal + 24 random candidates per scene; the generator's default is now 128 + 32.)
+LABELS=(--antipodal 96 --random 24)
+"$PY" -m sim_harness dataset --out "$DATA" --images "$IMAGES" --seed "$SEED" --workers 2 "${LABELS[@]}"
 "$PY" -m sim_harness dataset --out "$OBJECT_TEST" --images "$TEST_IMAGES" --seed $((SEED + 1)) --workers 2 \
-  --objects test
+  --objects test "${LABELS[@]}"
 
 "$PY" -m model_export train --data "$DATA" --mode rgbd --out runs/ugnet_rgbd --max-steps "$STEPS_RGBD" \
   --split-kind object --seed "$SEED" "${TRAIN[@]}"

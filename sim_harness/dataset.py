@@ -60,7 +60,7 @@ class GeneratorConfig:
     occlusion_m: float = 0.01  # a grasp whose top is this far behind the rendered surface is hidden in a view
     retests: int = 3  # perturbed re-tests of positives and of negatives per scene
     scene: SceneConfig = field(default_factory=SceneConfig)
-    sampling: SamplingConfig = field(default_factory=lambda: SamplingConfig(antipodal=96, random=24))
+    sampling: SamplingConfig = field(default_factory=lambda: SamplingConfig(antipodal=128, random=32))
     trial: TrialConfig = field(default_factory=TrialConfig)
     gripper: GripperConfig = field(default_factory=GripperConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
@@ -365,8 +365,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="camera heights above the table in metres (default 0.30 0.65)")
     parser.add_argument("--clutter", nargs=2, type=int, default=(1, 1), metavar=("MIN", "MAX"),
                         help="objects per scene, e.g. 2 5 for clutter (default 1 1)")
-    parser.add_argument("--antipodal", type=int, default=96, help="antipodal candidates tried per scene (96)")
-    parser.add_argument("--random", type=int, default=24, help="random candidates tried per scene (24)")
+    parser.add_argument("--antipodal", type=int, default=128, help="antipodal candidates tried per scene (128)")
+    parser.add_argument("--random", type=int, default=32, help="random candidates tried per scene (32)")
     parser.add_argument("--retests", type=int, default=3,
                         help="perturbed re-tests of positives and of negatives per scene, for the quality report (3)")
     parser.add_argument("--tilt-deg", type=float, default=10.0, help="largest camera tilt from vertical (10)")

@@ -31,7 +31,8 @@ SHAPE_COUNTS = {"box": 40, "cylinder": 30, "lshape": 25, "tshape": 25, "ushape":
 TOY_URDFS = {"lego": "lego/lego.urdf", "jenga": "jenga/jenga.urdf", "mug": "objects/mug.urdf"}
 TOY_MESHES = {"cube": "toys/cube.obj", "cylinder": "toys/cylinder.obj", "prism": "toys/prism.obj"}
 GROUP_WEIGHTS = {"random_urdfs": 0.45, "shapes": 0.4, "toys": 0.15}  # others: 1
-SET_NAMES = ("train", "test", "test_wide", "random_urdfs_train", "random_urdfs_test", "shapes", "toys")
+SET_NAMES = ("train", "test", "test_wide", "adversarial", "random_urdfs_train", "random_urdfs_test", "shapes", "toys")
+ADVERSARIAL_COUNTS = {"dumbbell": 8, "flanged": 8, "mug": 8, "lying_cylinder": 8, "cross": 8, "thin_ring": 8}
 MAX_TEST_CHORD_M = 0.055
 
 
@@ -92,6 +93,53 @@ def procedural_shapes() -> list[ObjectSpec]:
             name = f"{kind}_{i}"
             rng = np.random.default_rng(zlib.crc32(name.encode()))
             specs.append(ObjectSpec(f"shapes/{name}", parts=_shape_parts(kind, rng)))
+    return specs
+
+
+def _adversarial_parts(kind: str, rng: np.random.Generator) -> tuple[Part, ...]:
+    """Objects built to be hard in the way Dex-Net's adversarial set is: non-convex, most of the body too wide for
+    the gripper, a thin flange, handle or bar as the only graspable part, or curved sides that push the fingers
+    off. Body frame at the object's centre; z up."""
+    def box(sx: float, sy: float, sz: float, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Part:
+        return Part("box", half_extents=(sx / 2, sy / 2, sz / 2), position=(x, y, z))
+
+    def post(radius: float, height: float, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Part:
+        return Part("cylinder", radius=radius, length=height, position=(x, y, z))
+
+    if kind == "dumbbell":  # two ends too wide to grasp, joined by a thin low bar
+        r, h, bar = rng.uniform(0.032, 0.042), rng.uniform(0.03, 0.045), rng.uniform(0.05, 0.08)
+        t, bh = rng.uniform(0.01, 0.016), rng.uniform(0.012, 0.02)
+        return (post(r, h, -(bar / 2 + r)), post(r, h, bar / 2 + r), box(bar + r, t, bh, z=(bh - h) / 2))
+    if kind == "flanged":  # a plate too wide and too thin to grasp, with one thin fin standing on it off-centre
+        side, thick = rng.uniform(0.09, 0.12), rng.uniform(0.006, 0.01)
+        fin_t, fin_l, fin_h = rng.uniform(0.01, 0.015), rng.uniform(0.04, 0.06), rng.uniform(0.03, 0.04)
+        x, y = rng.uniform(-0.02, 0.02, 2)
+        return box(side, side, thick, z=-fin_h / 2), box(fin_t, fin_l, fin_h, x, y, thick / 2)
+    if kind == "mug":  # a body too wide to grasp with a thin handle on its side
+        r, h = rng.uniform(0.034, 0.042), rng.uniform(0.05, 0.08)
+        reach, t = rng.uniform(0.025, 0.035), rng.uniform(0.008, 0.012)
+        return post(r, h), box(reach + 0.005, t, h * 0.6, r + reach / 2 - 0.0025, 0.0, 0.0)
+    if kind == "lying_cylinder":  # curved sides: a grasp off the top line slides the fingers off
+        r, length = rng.uniform(0.015, 0.026), rng.uniform(0.08, 0.12)
+        return (Part("cylinder", radius=r, length=length, orientation=(0.0, 0.7071068, 0.0, 0.7071068)),)
+    if kind == "cross":  # non-convex: only across one arm at a time, near its middle
+        t, length, h = rng.uniform(0.01, 0.014), rng.uniform(0.10, 0.12), rng.uniform(0.015, 0.025)
+        return box(length, t, h), box(t, length, h)
+    if kind == "thin_ring":  # a square ring too wide to span; only its thin walls can be grasped
+        side, t, h = rng.uniform(0.09, 0.11), rng.uniform(0.008, 0.012), rng.uniform(0.02, 0.035)
+        return (box(side, t, h, 0.0, (side - t) / 2), box(side, t, h, 0.0, -(side - t) / 2),
+                box(t, side - 2 * t, h, (side - t) / 2, 0.0), box(t, side - 2 * t, h, -(side - t) / 2, 0.0))
+    raise ValueError(f"unknown adversarial kind {kind!r}")
+
+
+def adversarial_shapes() -> list[ObjectSpec]:
+    """The adversarial test set: seeded by id like the shapes, never part of "train"."""
+    specs = []
+    for kind, count in ADVERSARIAL_COUNTS.items():
+        for i in range(count):
+            name = f"{kind}_{i}"
+            rng = np.random.default_rng(zlib.crc32(f"adversarial/{name}".encode()))
+            specs.append(ObjectSpec(f"adversarial/{name}", parts=_adversarial_parts(kind, rng)))
     return specs
 
 
@@ -180,6 +228,8 @@ def object_set(name: str) -> list[ObjectSpec]:
         return fitted_to_gripper(random_urdfs(test=True))
     if name in ("test_wide", "random_urdfs_test"):
         return random_urdfs(test=True)
+    if name == "adversarial":
+        return adversarial_shapes()
     if name == "random_urdfs_train":
         return random_urdfs(test=False)
     if name == "shapes":

@@ -44,3 +44,27 @@ def test_a_folder_of_meshes_is_an_object_set(tmp_path):
     (folder / "unit.obj").write_text("".join(f"v {x} {y} {z}\n" for x, y, z in corners) + "f 1 2 3\n")
     specs = object_set(str(folder))
     assert specs == [ObjectSpec("cubes/unit", mesh=str(folder / "unit.obj"))]
+
+
+def test_the_adversarial_set_is_seeded_and_never_trained_on():
+    from sim_harness.objects import adversarial_shapes, object_set
+
+    first, again = adversarial_shapes(), adversarial_shapes()
+    assert first == again and len({s.object_id for s in first}) == len(first) >= 40
+    train_ids = {s.object_id for s in object_set("train")}
+    assert not train_ids & {s.object_id for s in object_set("adversarial")}
+
+
+def test_the_graspable_test_set_caps_each_objects_middle_extent_at_the_gripper():
+    import numpy as np
+
+    from sim_harness.objects import MAX_TEST_CHORD_M, object_set, simplified_hull
+
+    for spec in object_set("test")[:20]:
+        hull = simplified_hull(spec.mesh)
+        horizontal = max(np.ptp(hull[:, 0]), np.ptp(hull[:, 1]))
+        centred = hull - hull.mean(0)
+        extents = np.sort(np.ptp(centred @ np.linalg.svd(centred, full_matrices=False)[2].T, axis=0))
+        largest_scale = spec.size_range_m[1] / horizontal
+        assert extents[1] * largest_scale <= MAX_TEST_CHORD_M + 1e-9
+    assert {s.object_id for s in object_set("test")} == {s.object_id for s in object_set("test_wide")}
