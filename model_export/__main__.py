@@ -30,7 +30,7 @@ def cmd_train(args: argparse.Namespace) -> None:
         checkpoint_every=args.checkpoint_every, threads=args.threads, workers=args.workers,
         augment=not args.no_augment, input_size=args.input_size, preprocess=args.preprocess,
         crop_fraction=args.crop_fraction, field_of_view_m=args.field_of_view, unlabelled_weight=args.unlabelled_weight,
-        train_crop=args.train_crop,
+        train_crop=args.train_crop, width_weight=args.width_weight,
         bf16=args.bf16, init_from=args.init_from, lr_schedule=args.lr_schedule,
     )
     best = train(cfg)
@@ -133,6 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--train-crop", type=int, default=0,
                    help="train on square windows of this side (a multiple of 16) of the prepared input, mostly "
                         "around positives; validation and inference use the whole input (default 0: whole input)")
+    p.add_argument("--width-weight", type=float, default=1.0,
+                   help="lambda of the width map's error (the other maps: 1; default 1, the paper's)")
     p.add_argument("--bf16", action="store_true",
                    help="bfloat16 autocast for the forward pass (about 2x faster on CPUs with AMX/AVX-512 BF16)")
     p.add_argument("--init-from", help="start from this checkpoint (any mode: the first convolution is mapped "

@@ -1,4 +1,5 @@
-"""Training loop: MSE on the four maps (lambda = 1 each, paper Eq. 6), Adam, seeded and resumable.
+"""Training loop: MSE on the four maps (lambda = 1 each, paper Eq. 6; `width_weight` for the width), Adam, seeded and
+resumable.
 
 Q's MSE is weighted per pixel (`labels.py`: untested pixels near objects weigh `unlabelled_weight`); the
 cos 2phi, sin 2phi and width errors are taken on positive pixels only, so only tested grasps teach angle and width.
@@ -66,6 +67,7 @@ class TrainConfig:
     width_max_m: float = 0.10  # metric view only: the width map is the chord over this
     unlabelled_weight: float = 0.1
     train_crop: int = 0  # train on windows of this side (multiple of 16) of the prepared input; 0: whole input
+    width_weight: float = 1.0  # lambda of the width map (the others: 1)
     bf16: bool = False
     init_from: str | None = None
     lr_schedule: str = "constant"  # or "cosine": decays to COSINE_FLOOR x lr over the run's steps
@@ -217,8 +219,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         "data": str(cfg.data), "dataset": dataset_info(Path(cfg.data)), "images": len(samples),
         "split": {**split.summary(), "file": str(out / "split.json")},
         "augment": augment.to_dict() if augment else None,
-        "loss": f"sum of per-map MSE, lambda = 1; Q weighted (untested pixels near objects {cfg.unlabelled_weight}), "
-                "angle and width on positive pixels",
+        "loss": f"sum of per-map MSE, lambda = 1 (width {cfg.width_weight}); Q weighted (untested pixels near "
+                f"objects {cfg.unlabelled_weight}), angle and width on positive pixels",
         "preprocess": pre.kind, "optimiser": f"Adam lr={cfg.lr} ({cfg.lr_schedule})",
         "batch_size": cfg.batch_size, "train_crop": cfg.train_crop or None,
         "precision": "bf16 autocast" if cfg.bf16 else "fp32", "init_from": cfg.init_from,
@@ -258,6 +260,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     dataset = GraspDataset(train_samples, cfg.mode, pre, post, augment, cfg.seed, cfg.unlabelled_weight,
                            cfg.train_crop)
     model.train()
+    loss_weights = torch.tensor([1.0, 1.0, 1.0, cfg.width_weight])
     total_steps = cfg.max_steps or cfg.epochs * math.ceil(len(dataset) / cfg.batch_size)
     stopped = cfg.max_steps is not None and progress["global_step"] >= cfg.max_steps  # a finished run stays finished
     while progress["epoch"] < cfg.epochs and not stopped:
@@ -278,7 +281,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
             optimiser.zero_grad(set_to_none=True)
             for group in optimiser.param_groups:
                 group["lr"] = learning_rate(cfg, progress["global_step"], total_steps)
-            losses.sum().backward()
+            (losses * loss_weights).sum().backward()
             optimiser.step()
             losses = losses.detach()
             epoch_losses.append(losses.numpy())

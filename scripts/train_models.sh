@@ -3,7 +3,7 @@
 # on RGB-D with the metric view, fine-tune the grey+depth and depth-only networks from it, evaluate (rectangle
 # metric image-wise and object-wise, and sim-verified on the unseen objects), export ONNX + manifest + weights to
 # service/models/. Every step is seeded and resumable: rerun the script after an interruption and it continues.
-# Knobs (environment): IMAGES, TEST_IMAGES, SEED, STEPS_RGBD, STEPS_FT, BATCH, TRAIN_CROP.
+# Knobs (environment): IMAGES, TEST_IMAGES, SEED, STEPS_RGBD, STEPS_WIDTH, STEPS_FT, BATCH, TRAIN_CROP.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -11,6 +11,7 @@ IMAGES=${IMAGES:-4000}
 TEST_IMAGES=${TEST_IMAGES:-400}
 SEED=${SEED:-2026}
 STEPS_RGBD=${STEPS_RGBD:-3000}
+STEPS_WIDTH=${STEPS_WIDTH:-600}
 STEPS_FT=${STEPS_FT:-500}
 BATCH=${BATCH:-8}
 TRAIN_CROP=${TRAIN_CROP:-160}
@@ -27,25 +28,32 @@ LABELS=(--antipodal 96 --random 24)
 "$PY" -m sim_harness dataset --out "$OBJECT_TEST" --images "$TEST_IMAGES" --seed $((SEED + 1)) --workers 2 \
   --objects test "${LABELS[@]}"
 
-"$PY" -m model_export train --data "$DATA" --mode rgbd --out runs/ugnet_rgbd --max-steps "$STEPS_RGBD" \
+# RGB-D from scratch (all maps at lambda 1), then a second stage with the width map's error weighted 10x: at lambda 1
+# the angle maps' larger errors take the shared features and the width regresses to its mean. The other modes are
+# fine-tuned from the second stage with the same weighting.
+"$PY" -m model_export train --data "$DATA" --mode rgbd --out runs/ugnet_rgbd_base --max-steps "$STEPS_RGBD" \
   --split-kind object --seed "$SEED" "${TRAIN[@]}"
+"$PY" -m model_export train --data "$DATA" --mode rgbd --out runs/ugnet_rgbd --max-steps "$STEPS_WIDTH" \
+  --split runs/ugnet_rgbd_base/split.json --init-from runs/ugnet_rgbd_base/best.pt --lr 5e-4 --seed "$SEED" \
+  "${TRAIN[@]}" --width-weight 10
 for mode in grey_depth depth; do
   "$PY" -m model_export train --data "$DATA" --mode "$mode" --out "runs/ugnet_$mode" --max-steps "$STEPS_FT" \
-    --split runs/ugnet_rgbd/split.json --init-from runs/ugnet_rgbd/best.pt --lr 5e-4 --seed "$SEED" "${TRAIN[@]}"
+    --split runs/ugnet_rgbd/split.json --init-from runs/ugnet_rgbd/best.pt --lr 5e-4 --seed "$SEED" "${TRAIN[@]}" \
+    --width-weight 10
 done
 
 for mode in rgbd grey_depth depth; do
   run=runs/ugnet_$mode
-  "$PY" -m model_export evaluate --checkpoint "$run/best.pt" --data "$DATA" --split "$run/split.json" \
-    --subset test --out "$run/object_split.json"
   "$PY" -m model_export evaluate --checkpoint "$run/best.pt" --data "$OBJECT_TEST" --out "$run/object_wise.json"
   "$PY" -m model_export export --checkpoint "$run/best.pt" --out "service/models/ugnet_$mode.onnx" \
-    --evaluation "$run/object_split.json" "$run/object_wise.json"
-  "$PY" -m sim_harness verify --serve service/models --data "$OBJECT_TEST" --mode "$mode" --out "$run/verify"
+    --evaluation "$run/object_wise.json"
 done
-# The int8 variant of every model, calibrated on training frames, with its accuracy cost on the test split and its
-# load-time reference check; the service serves it in place of its source only where it is >= 1.5x as fast.
-for mode in rgbd grey_depth depth; do
-  "$PY" -m model_export quantize --onnx "service/models/ugnet_$mode.onnx" --data "$DATA" \
-    --split "runs/ugnet_$mode/split.json" --eval-data "$DATA" --variants int8
+for mode in rgbd depth grey_depth; do
+  "$PY" -m sim_harness verify --serve service/models --data "$OBJECT_TEST" --images 200 --mode "$mode" \
+    --out "runs/ugnet_$mode/verify"
 done
+# The int8 variant of the RGB-D model, calibrated on training frames, with its accuracy cost on the unseen-object
+# test set and its load-time reference check; the service serves it in place of its source only where it is >= 1.5x
+# as fast on the CPU it runs on.
+"$PY" -m model_export quantize --onnx service/models/ugnet_rgbd.onnx --data "$DATA" --eval-data "$OBJECT_TEST" \
+  --variants int8

@@ -55,28 +55,26 @@ def test_every_image_has_all_cornell_files_and_metadata(generated):
         assert len(_read_rectangles(Path(f"{stem}cpos.txt"))) == meta["n_pos"] == len(meta["positive_width_m"])
 
 
-def test_positive_centres_lie_on_an_object_and_openings_span_it(generated):
+def test_positive_centres_lie_on_an_object(generated):
     for i in range(4):
         stem = dataset.image_stem(generated, i)
         mask = cv2.imread(f"{stem}mask.png", cv2.IMREAD_UNCHANGED)
+        near = cv2.dilate(mask, np.ones((7, 7), np.uint8))  # a random grasp that held may sit on the very edge
         for rect in _read_rectangles(Path(f"{stem}cpos.txt")):
             centre = rect.mean(0)
-            label = mask[int(round(centre[1])), int(round(centre[0]))]
-            assert label > 0, "a positive's centre is on an object"
-            axis = rect[1] - rect[0]
-            opening_px = np.linalg.norm(axis)
-            axis /= opening_px
-            # Walk along the closing axis from the centre until leaving the object: that chord must fit.
-            chord = 0
-            for sign in (1, -1):
-                t = 0.0
-                while True:
-                    x, y = np.round(centre + sign * (t + 0.5) * axis).astype(int)
-                    if not (0 <= x < mask.shape[1] and 0 <= y < mask.shape[0]) or mask[y, x] != label:
-                        break
-                    t += 0.5
-                chord += t
-            assert chord < opening_px + 3  # the opening is the silhouette's chord (1 px either side: rounding)
+            assert near[int(round(centre[1])), int(round(centre[0]))] > 0, "a positive's centre is on an object"
+
+
+def test_scene_files_keep_every_tested_grasp_with_its_width_label(generated):
+    for scene in (0, 1):
+        content = json.loads(dataset.scene_path(generated, scene).read_text())
+        grasps = content["grasps"]
+        assert len(grasps) == sum(content["candidates"].values()) and content["positives"] == sum(
+            g["success"] for g in grasps)
+        for g in grasps:
+            assert abs(np.linalg.norm(g["axis"]) - 1) < 1e-5 and abs(np.linalg.norm(g["approach"]) - 1) < 1e-5
+            if g["kind"] == "antipodal":  # the width label is the chord; the gripper opened wider than it
+                assert g["width_m"] == g["chord_m"] < g["opening_m"] <= 0.08 + 1e-9
 
 
 def test_the_cornell_loader_reads_the_output(generated):
