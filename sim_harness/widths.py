@@ -45,7 +45,8 @@ def draw_case(rng: np.random.Generator) -> Case:
     shape = "box" if rng.random() < 0.5 else "cylinder"
     size = float(rng.uniform(0.02, 0.07))
     long = size + float(rng.uniform(0.04, 0.06)) if shape == "box" else size
-    return Case(shape, size, long, float(rng.uniform(-math.pi, math.pi)), tuple(rng.uniform(-0.02, 0.02, 2)))
+    offset = tuple(map(float, rng.uniform(-0.02, 0.02, 2)))
+    return Case(shape, size, long, float(rng.uniform(-math.pi, math.pi)), offset)
 
 
 def chord(case: Case, x: float, y: float, yaw: float) -> tuple[bool, float]:
@@ -56,12 +57,12 @@ def chord(case: Case, x: float, y: float, yaw: float) -> tuple[bool, float]:
         radius = case.size_m / 2
         ax, ay = math.cos(yaw), math.sin(yaw)
         distance = abs(px * ay - py * ax)
-        return math.hypot(px, py) <= radius, 2 * math.sqrt(max(radius**2 - distance**2, 0.0))
+        return bool(math.hypot(px, py) <= radius), 2 * math.sqrt(max(radius**2 - distance**2, 0.0))
     # box frame: u along the short side (the object's x), w along the long side
     u, w = px * c + py * s, -px * s + py * c
     du, dw = math.cos(yaw - case.yaw), math.sin(yaw - case.yaw)
     half = (case.size_m / 2, case.long_m / 2)
-    inside = abs(u) <= half[0] and abs(w) <= half[1]
+    inside = bool(abs(u) <= half[0] and abs(w) <= half[1])
     lo, hi = -math.inf, math.inf
     for p, d, h in ((u, du, half[0]), (w, dw, half[1])):
         if abs(d) < 1e-12:
@@ -107,7 +108,7 @@ def measure(client: GraspClient, physics: Physics, heights: list[float], cameras
                 if result.grasps:
                     g = result.grasps[0].robot
                     inside, true = chord(case, g.x, g.y, g.yaw)
-                    record.update(on_object=inside, width_m=g.width_m, chord_m=true, error_m=g.width_m - true)
+                    record.update(on_object=inside, width_m=g.width_m, chord_m=float(true), error_m=g.width_m - true)
                 else:
                     record.update(on_object=False, width_m=None, chord_m=None, error_m=None)
                 records.append(record)
