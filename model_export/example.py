@@ -65,21 +65,15 @@ def make_example(sample: GraspSample, mode: str, cfg: PreprocessConfig,
 
 
 def target_maps(example: Example, post: PostprocessConfig, unlabelled_weight: float = 1.0) -> np.ndarray:
-    """[5, S, S] float32 targets in the network's output order (q, cos2, sin2, width) plus the Q loss weight.
-
-    Where positives overlap, the narrowest is painted first and keeps the pixel: a box graspable across both sides
-    is taught across its short one, so the angle at a pixel is a function of the shape, not of label order (with
-    two perpendicular answers at one pixel, cos 2phi would average to nothing).
-    """
+    """[5, S, S] float32 targets in the network's output order (q, cos2, sin2, width) plus the Q loss weight."""
     unit = width_unit(post, example.px_per_m)
     if post.width_max_m is not None and example.widths_m is not None:
         widths = [w / post.width_max_m for w in example.widths_m]
     else:  # the rectangle's own opening, in units of the width map
         widths = [min(r.opening / unit, 1.0) for r in example.rectangles]
     near = object_region(example) if unlabelled_weight != 1.0 else None
-    narrowest_first = sorted(range(len(widths)), key=widths.__getitem__)
-    t: Targets = grasp_maps([example.rectangles[i] for i in narrowest_first], [widths[i] for i in narrowest_first],
-                            example.negatives, example.input.shape[-1], near, unlabelled_weight)
+    t: Targets = grasp_maps(example.rectangles, widths, example.negatives, example.input.shape[-1], near,
+                            unlabelled_weight)
     return np.stack([t.q, t.cos2, t.sin2, t.width, t.weight])
 
 

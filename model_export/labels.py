@@ -4,8 +4,10 @@ Q = 1 on the middle third of each positive rectangle along its opening (paper, G
 middle third of each tested failure; cos 2phi, sin 2phi and width are painted on the positive pixels only (their
 losses are taken there alone). The width value is given per rectangle in units of the width map (the chord over
 `width_max_m` for metric models, the opening over `width_scale_px` for paper ones), so target and decoder share
-one scale. Where positives overlap, the first keeps its angle and width: no later label overwrites an
-earlier one's (`example.target_maps` passes them narrowest first).
+one scale. Where positives overlap, a pixel takes the angle and width of the grasp whose centre is nearest (ties:
+the first): what the network is asked at a pixel is the grasp centred there, a function of the shape, not of label
+order (with two perpendicular answers at one pixel cos 2phi would average to nothing, and the narrowest-wins rule
+of an earlier version taught the short chords of corner grasps as the width of a whole box).
 
 Weighting: a pixel no grasp was tested at is not a certain failure. Tested pixels (positive or negative) weigh 1;
 untested pixels on or near an object (`near`, None = everywhere) weigh `unlabelled_weight`; untested pixels far
@@ -42,12 +44,18 @@ def grasp_maps(positives: list[GraspRectangle], widths: list[float], negatives: 
     tested = np.zeros((size, size), bool)
     for rectangle in negatives:
         tested |= polygon_mask(rectangle.middle_third(), size)
+    nearest = np.full((size, size), np.inf, np.float32)  # squared distance to the centre that labels the pixel
     for rectangle, value in zip(positives, widths, strict=True):
-        mask = polygon_mask(rectangle.middle_third(), size) & (q == 0)
-        q[mask] = 1.0
-        cos2[mask] = math.cos(2 * rectangle.angle)
-        sin2[mask] = math.sin(2 * rectangle.angle)
-        width[mask] = min(max(value, 0.0), 1.0)
+        rows, cols = np.nonzero(polygon_mask(rectangle.middle_third(), size))
+        u, v = rectangle.centre
+        distance = (cols - u) ** 2 + (rows - v) ** 2
+        closer = distance < nearest[rows, cols]
+        rows, cols = rows[closer], cols[closer]
+        nearest[rows, cols] = distance[closer]
+        q[rows, cols] = 1.0
+        cos2[rows, cols] = math.cos(2 * rectangle.angle)
+        sin2[rows, cols] = math.sin(2 * rectangle.angle)
+        width[rows, cols] = min(max(value, 0.0), 1.0)
     tested |= q > 0
     weight = np.ones_like(q)
     uncertain = ~tested if near is None else (~tested & near)

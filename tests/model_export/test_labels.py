@@ -36,13 +36,14 @@ def test_mask_area_matches_the_rectangle_area():
     assert polygon_mask(r, 128).sum() == pytest.approx(r.area(), rel=0.1)
 
 
-def test_a_later_positive_never_overwrites_an_earlier_ones_width_or_angle():
+def test_where_positives_overlap_the_grasp_centred_nearest_labels_the_pixel():
     a = GraspRectangle.from_grasp(50, 50, 0.0, 60, 20)
-    b = GraspRectangle.from_grasp(50, 50, 1.0, 60, 20)
+    b = GraspRectangle.from_grasp(55.5, 50, 1.0, 60, 20)
     t = grasp_maps([a, b], [0.3, 0.8], [], 100)
-    assert t.cos2[50, 50] == pytest.approx(1.0) and t.width[50, 50] == pytest.approx(0.3)
-    only_b = polygon_mask(b.middle_third(), 100) & ~polygon_mask(a.middle_third(), 100)
-    assert only_b.any() and np.allclose(t.width[only_b], 0.8)  # b's pixels beyond a's middle third are b's
+    assert t.cos2[50, 50] == pytest.approx(1.0) and t.width[50, 50] == pytest.approx(0.3)  # a's own centre
+    assert t.width[50, 56] == pytest.approx(0.8) and t.cos2[50, 56] == pytest.approx(math.cos(2.0))  # b's centre
+    again = grasp_maps([b, a], [0.8, 0.3], [], 100)  # the order of the labels does not matter
+    assert np.array_equal(t.width, again.width) and np.array_equal(t.q, again.q)
 
 
 def test_negatives_are_explicit_zeros_and_untested_pixels_near_objects_weigh_less():
