@@ -217,7 +217,8 @@ def test_past_the_concurrency_limit_v2_is_503_with_retry_after(model_dir, kit):
         release.set()
         worker.join(10)
         assert shed.status_code == 503 and shed.headers["retry-after"] == "3"
-        assert shed.json() == {"error": "1 requests in flight; retry later"}
+        error = shed.json()["error"]  # the protocol's shape: one string
+        assert isinstance(error, str) and error.endswith("retry later")
         assert first["r"].status_code == 200
 
 

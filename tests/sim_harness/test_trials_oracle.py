@@ -15,10 +15,10 @@ from sim_harness.physics import Part
 from sim_harness.report import write_report
 from sim_harness.trials import TrialConfig, run_trials
 
-SIMPLE_SHAPES = [
+SIMPLE_SHAPES = [  # all fit the 8 cm gripper less its 2 cm opening margin
     ObjectSpec("simple/box_4x8", parts=(Part("box", half_extents=(0.02, 0.04, 0.025)),)),
     ObjectSpec("simple/cylinder_r22", parts=(Part("cylinder", radius=0.022, length=0.06),)),
-    ObjectSpec("simple/box_6x10", parts=(Part("box", half_extents=(0.03, 0.05, 0.015)),)),
+    ObjectSpec("simple/box_5x10", parts=(Part("box", half_extents=(0.025, 0.05, 0.015)),)),
     ObjectSpec("simple/cube_5", parts=(Part("box", half_extents=(0.025, 0.025, 0.025)),)),
 ]
 
@@ -101,7 +101,8 @@ def test_the_best_valid_grasp_of_the_top_k_is_executed(tmp_path):
     cfg = TrialConfig(heights_m=(0.45,), trials_per_height=1, top_k=2)
     with GraspClient("http://planner", transport=httpx.MockTransport(first_below_table), wire="json") as client:
         [record] = run_trials(client, SIMPLE_SHAPES, cfg, tmp_path)
-    assert asked[0]["options"]["top_k"] == 2 and asked[0]["options"]["max_width_m"] == pytest.approx(0.08)
+    assert asked[0]["options"]["top_k"] == 2
+    assert asked[0]["options"]["max_width_m"] == pytest.approx(0.06)  # 8 cm less the opening margin
     assert record["rejected"] == [] and record["predictions"] == 1 and record["grasp_rank"] == 1
     assert record["grasp"]["robot"]["z"] == pytest.approx(0.03)
 
