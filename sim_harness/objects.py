@@ -85,15 +85,20 @@ def _shape_parts(kind: str, rng: np.random.Generator) -> tuple[Part, ...]:
     raise ValueError(f"unknown shape kind {kind}")
 
 
-def procedural_shapes() -> list[ObjectSpec]:
-    """Shape geometry is drawn from a generator seeded by the id, so an id always means one shape."""
+def seeded_specs(group: str, counts: dict[str, int], make_parts, salt: str = "") -> list[ObjectSpec]:
+    """`count` specs of each kind, each one's geometry drawn from a generator seeded by its id (`salt` + name), so an
+    id always means one shape."""
     specs = []
-    for kind, count in SHAPE_COUNTS.items():
+    for kind, count in counts.items():
         for i in range(count):
             name = f"{kind}_{i}"
-            rng = np.random.default_rng(zlib.crc32(name.encode()))
-            specs.append(ObjectSpec(f"shapes/{name}", parts=_shape_parts(kind, rng)))
+            rng = np.random.default_rng(zlib.crc32(f"{salt}{name}".encode()))
+            specs.append(ObjectSpec(f"{group}/{name}", parts=make_parts(kind, rng)))
     return specs
+
+
+def procedural_shapes() -> list[ObjectSpec]:
+    return seeded_specs("shapes", SHAPE_COUNTS, _shape_parts)
 
 
 def _adversarial_parts(kind: str, rng: np.random.Generator) -> tuple[Part, ...]:
@@ -134,13 +139,7 @@ def _adversarial_parts(kind: str, rng: np.random.Generator) -> tuple[Part, ...]:
 
 def adversarial_shapes() -> list[ObjectSpec]:
     """The adversarial test set: seeded by id like the shapes, never part of "train"."""
-    specs = []
-    for kind, count in ADVERSARIAL_COUNTS.items():
-        for i in range(count):
-            name = f"{kind}_{i}"
-            rng = np.random.default_rng(zlib.crc32(f"adversarial/{name}".encode()))
-            specs.append(ObjectSpec(f"adversarial/{name}", parts=_adversarial_parts(kind, rng)))
-    return specs
+    return seeded_specs("adversarial", ADVERSARIAL_COUNTS, _adversarial_parts, salt="adversarial/")
 
 
 def random_urdfs(test: bool) -> list[ObjectSpec]:
