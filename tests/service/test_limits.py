@@ -37,16 +37,8 @@ def test_pixel_limit_is_413(model_dir, kit, scene):
 def test_past_the_concurrency_limit_is_503_with_retry_after(model_dir, kit, scene):
     depth, rgb, K, T = scene
     body = kit.json_body(depth, rgb, K, T)
-    entered, release = threading.Event(), threading.Event()
     with kit.make_client(model_dir, max_in_flight=1, max_queue=0, retry_after_s=3) as client:
-        run = client.app.state.pipeline.run
-
-        def slow_run(*args):
-            entered.set()
-            release.wait(10)
-            return run(*args)
-
-        client.app.state.pipeline.run = slow_run
+        entered, release = held_pipeline(client)
         first: dict = {}
         worker = threading.Thread(target=lambda: first.setdefault("r", client.post("/grasp", json=body)))
         worker.start()
