@@ -58,7 +58,7 @@ def time_request(registry: Registry, body: bytes, content_type: bytes, side: Thr
     lap("preprocess")
     out = model.infer(x[None])
     lap("inference")
-    pixel = frame_grasps(out, model, crop, req.options.top_k, req.options.min_quality)
+    pixel = frame_grasps(out, x, model, crop, req.options.top_k, req.options.min_quality)
     lap("postprocess")
     grasps = [grasp_json(g, frame, settings.depth_window_px) for g in pixel]
     lap("geometry")

@@ -74,7 +74,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 def cmd_export(args: argparse.Namespace) -> None:
     from model_export.export import export
 
-    manifest = export(args.checkpoint, args.out, args.evaluation, args.name, args.version)
+    manifest = export(args.checkpoint, args.out, args.evaluation, args.name, args.version, width=args.width)
     print(f"wrote {args.out} and {Path(args.out).with_suffix('.json')}: {manifest.mode}, "
           f"{manifest.parameters:,} parameters, parity {manifest.evaluation['onnx_parity_max_abs_diff']:.1e}, "
           f"sha256 {manifest.sha256[:12]}...")
@@ -167,6 +167,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                    "stem when several (default: the checkpoint's validation figures)")
     p.add_argument("--name", help="model name in the manifest (default: the file name)")
     p.add_argument("--version", help="model version (default: package version + sha256 prefix)")
+    p.add_argument("--width", choices=["measured", "network"], default="measured",
+                   help="metric models: the opening the service reports, measured along the closing line in the "
+                        "input's relief (default) or read from the network's width map")
     p.set_defaults(func=cmd_export)
 
     from model_export import quantize, triton

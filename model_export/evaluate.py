@@ -22,7 +22,7 @@ from model_export.example import Example, make_example
 from model_export.grasp import GraspRectangle, grasp_matches
 from service.manifest import OUTPUT_NAMES
 from service.postprocess import PixelGrasp, PostprocessConfig, decode_grasps
-from service.preprocess import PreprocessConfig
+from service.preprocess import PreprocessConfig, input_relief_m
 
 METRIC = "top grasp has IoU > 0.25 with a positive rectangle and angle difference < 30 deg (mod pi)"
 TOP_K = 5
@@ -38,10 +38,13 @@ class Score:
     grasps: list[PixelGrasp]
 
 
-def score_maps(maps: tuple[np.ndarray, ...], example: Example, post: PostprocessConfig) -> Score:
-    """Decode one image's [1, S, S] maps and check its top-1 and top-5 grasps against the positives."""
+def score_maps(maps: tuple[np.ndarray, ...], example: Example, post: PostprocessConfig,
+               pre: PreprocessConfig) -> Score:
+    """Decode one image's [1, S, S] maps (widths measured in its input where the model does so) and check its
+    top-1 and top-5 grasps against the positives."""
     q, cos2, sin2, width = (np.asarray(m)[0] for m in maps)
-    grasps = decode_grasps(q, cos2, sin2, width, post, top_k=TOP_K, px_per_m=example.px_per_m)
+    grasps = decode_grasps(q, cos2, sin2, width, post, top_k=TOP_K, px_per_m=example.px_per_m,
+                           height_m=input_relief_m(example.input, pre))
     hits = [grasp_matches(GraspRectangle.from_pixel_grasp(g), example.rectangles) for g in grasps]
     return Score(top1=bool(hits[:1] and hits[0]), top5=any(hits), grasps=grasps)
 
@@ -56,7 +59,7 @@ def evaluate(predict: Predictor, samples: list[GraspSample], mode: str, pre: Pre
         examples = [make_example(sample, mode, pre) for sample in chunk]
         outputs = predict(np.stack([e.input for e in examples]))
         for i, (sample, example) in enumerate(zip(chunk, examples, strict=True)):
-            score = score_maps(tuple(o[i] for o in outputs), example, post)
+            score = score_maps(tuple(o[i] for o in outputs), example, post, pre)
             best = score.grasps[0] if score.grasps else None
             records.append({
                 "image_id": sample.image_id,

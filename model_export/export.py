@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import logging
 import warnings
+from dataclasses import replace
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -71,8 +72,9 @@ def package_version() -> str:
 
 
 def export(checkpoint: str | Path, out: str | Path, evaluation: list[str | Path] | None = None,
-           name: str | None = None, version: str | None = None, seed: int = 0) -> Manifest:
-    """Export, verify parity, and write the manifest beside the ONNX file."""
+           name: str | None = None, version: str | None = None, seed: int = 0, width: str = "measured") -> Manifest:
+    """Export, verify parity, and write the manifest beside the ONNX file. `width` (metric models): "measured"
+    makes the service measure the opening in the input's relief, "network" read it from the width map."""
     out = Path(out)
     if out.suffix != ".onnx":
         raise ValueError(f"{out}: the output must be a .onnx path")
@@ -80,6 +82,8 @@ def export(checkpoint: str | Path, out: str | Path, evaluation: list[str | Path]
     state = load_checkpoint(checkpoint)
     model = model_from_checkpoint(state)
     pre, post = configs_from_checkpoint(state)
+    if post.width_max_m is not None:
+        post = replace(post, measure_width=width == "measured")
     channels = MODES[state["mode"]]
     export_onnx(model, channels, pre.input_size, out)
     x = np.random.default_rng(seed).random((2, channels, pre.input_size, pre.input_size), dtype=np.float32)

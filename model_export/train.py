@@ -112,7 +112,7 @@ def validate(model: torch.nn.Module, samples: list[GraspSample], mode: str, pre:
             outputs = model(x)
             losses.append(map_losses(outputs, y).numpy() * len(examples))
             for i, example in enumerate(examples):
-                score = score_maps(tuple(o[i].numpy() for o in outputs), example, post)
+                score = score_maps(tuple(o[i].numpy() for o in outputs), example, post, pre)
                 top1 += score.top1
                 top5 += score.top5
     model.train()
@@ -126,7 +126,7 @@ def view_configs(cfg: TrainConfig) -> tuple[PreprocessConfig, PostprocessConfig]
     """The pre/postprocessing a run trains for; recorded in its checkpoints and, on export, its manifest."""
     if cfg.preprocess == "metric":
         return (PreprocessConfig(input_size=cfg.input_size, kind="metric", field_of_view_m=cfg.field_of_view_m),
-                PostprocessConfig(width_max_m=cfg.width_max_m))
+                PostprocessConfig(width_max_m=cfg.width_max_m, measure_width=True))
     return PreprocessConfig(input_size=cfg.input_size, crop_fraction=cfg.crop_fraction), PostprocessConfig()
 
 

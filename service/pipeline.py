@@ -26,7 +26,7 @@ from service.metrics import Metrics
 from service.overlay import overlay_png
 from service.plausible import check_depth_range, check_principal_point, check_translation
 from service.postprocess import PixelGrasp, decode_grasps, smooth_maps
-from service.preprocess import Crop, NoValidDepth, choose_crop, preprocess, valid_depth_mask
+from service.preprocess import Crop, NoValidDepth, choose_crop, input_relief_m, preprocess, valid_depth_mask
 from service.registry import LoadedModel, Registry
 from service.settings import Settings
 
@@ -122,12 +122,14 @@ def to_frame_pixels(g: PixelGrasp, crop: Crop) -> PixelGrasp:
     return replace(g, u=u, v=v, width_px=g.width_px / crop.scale)
 
 
-def frame_grasps(outputs: dict[str, np.ndarray], model: LoadedModel, crop: Crop, top_k: int,
+def frame_grasps(outputs: dict[str, np.ndarray], x: np.ndarray, model: LoadedModel, crop: Crop, top_k: int,
                  min_quality: float) -> list[PixelGrasp]:
-    """The network's maps -> the best grasps in frame pixels (non-finite ones dropped)."""
+    """The network's maps (and its input x, where widths are measured) -> the best grasps in frame pixels
+    (non-finite ones dropped)."""
     m = model.manifest
     found = decode_grasps(outputs["q"][0, 0], outputs["cos2"][0, 0], outputs["sin2"][0, 0], outputs["width"][0, 0],
-                          m.postprocess, top_k=top_k, min_quality=min_quality, px_per_m=m.preprocess.model_px_per_m)
+                          m.postprocess, top_k=top_k, min_quality=min_quality, px_per_m=m.preprocess.model_px_per_m,
+                          height_m=input_relief_m(x, m.preprocess))
     return [to_frame_pixels(g, crop) for g in found if np.isfinite([g.u, g.v, g.angle, g.width_px]).all()]
 
 
@@ -204,7 +206,7 @@ class GraspPipeline:
         outputs = model.infer(x[None])
         clock.lap("inference")
         m = model.manifest
-        pixel = frame_grasps(outputs, model, crop, req.options.top_k, req.options.min_quality)
+        pixel = frame_grasps(outputs, x, model, crop, req.options.top_k, req.options.min_quality)
         grasps = [grasp_json(g, frame, self.settings.depth_window_px) for g in pixel]
         drawn = list(zip(pixel, (g["valid"] for g in grasps), strict=True))
         if req.options.drop_invalid:

@@ -5,6 +5,10 @@ thinned by non-maximum suppression, and decoded: angle = 0.5 * atan2(sin 2phi, c
 [-pi/2, pi/2). The width map means what the manifest says: `width_px / width_scale_px` in model pixels (paper),
 or, when `width_max_m` is set (metric models), the jaw opening at contact in metres over `width_max_m`; a metric
 grasp carries `width_m` and a `width_px` at the reference depth, which the service redoes at the grasp's own depth.
+With `measure_width` (metric models) the opening is measured instead of read from the width map: the closing line
+through the peak is followed in the input's relief to where it leaves the object (`measure_chord`), the grasp moves to
+the chord's midpoint and carries the chord as `width_px` in map pixels, which the service turns into metres at the
+grasp's depth, as for paper models. The network's width map stays the answer where no object is under the centre.
 Coordinates stay in the pixel space of the maps (model input pixels); mapping back to the frame is the caller's
 job (`Crop.model_to_frame`). No FastAPI, onnxruntime or torch here.
 """
@@ -28,6 +32,8 @@ class PostprocessConfig:
     nms_radius_px: int = 10  # in map pixels: two grasps closer than this are one grasp
     width_scale_px: float = 150.0  # paper models: the width map is width_px / 150
     width_max_m: float | None = None  # metric models: the width map is the chord in metres / width_max_m
+    measure_width: bool = False  # metric models: the chord measured in the input's relief (module docstring)
+    jaw_reach_m: float = 0.025  # the pads reach this far below the surface at the centre (Algorithm 1's descent)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -46,7 +52,8 @@ class PixelGrasp:
     angle: float
     width_px: float
     quality: float
-    width_m: float | None = None  # metric models only: the predicted jaw opening at contact
+    width_m: float | None = None  # metric models: the predicted jaw opening at contact (None where it was
+    # measured: then width_px holds the chord, a length in the image like a paper model's width)
 
 
 def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
@@ -114,6 +121,86 @@ def find_peaks(q: np.ndarray, top_k: int, min_quality: float, nms_radius_px: int
     return kept
 
 
+CHORD_STEP_PX = 0.5  # the closing line is sampled every half map pixel
+MIN_CHORD_RELIEF_M = 0.004  # below this height the line is on the table: the pads pass over it
+WALL_LOOKBACK_PX = 3.0  # a wall's top is read this far inside the crossing (wider than the relief's edge blur)
+CHORD_LINES_PX = (-1.0, 0.0, 1.0)  # the profile is the median of three parallel lines (one noisy reading is no edge)
+
+
+@dataclass(frozen=True)
+class Chord:
+    """Where the closing line through a grasp centre leaves the object, in map pixels along the closing axis."""
+
+    length_px: float
+    midpoint_px: float  # signed offset of the chord's midpoint from the centre, along (cos a, -sin a)
+
+
+def _bilinear(image: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Bilinear samples of `image` at (xs, ys); points outside the map read 0 (the metric pad's relief)."""
+    rows, cols = image.shape
+    inside = (xs >= 0) & (xs <= cols - 1) & (ys >= 0) & (ys <= rows - 1)
+    x, y = np.clip(xs, 0, cols - 1), np.clip(ys, 0, rows - 1)
+    x0, y0 = np.minimum(x.astype(int), cols - 2), np.minimum(y.astype(int), rows - 2)
+    fx, fy = x - x0, y - y0
+    top = image[y0, x0] * (1 - fx) + image[y0, x0 + 1] * fx
+    bottom = image[y0 + 1, x0] * (1 - fx) + image[y0 + 1, x0 + 1] * fx
+    return np.where(inside, top * (1 - fy) + bottom * fy, 0.0)
+
+
+def _first_below(profile: np.ndarray, level: float, start: int = 0) -> float | None:
+    """Sample position (interpolated) where the profile first drops below `level` from `start` on; None if never."""
+    below = np.nonzero(profile[start:] < level)[0]
+    if len(below) == 0:
+        return None
+    k = start + int(below[0])
+    if k == 0:
+        return 0.0
+    inside, outside = float(profile[k - 1]), float(profile[k])
+    return k - 1 + (inside - level) / max(inside - outside, 1e-9)
+
+
+def _leaves_at(profile: np.ndarray, level: float) -> float:
+    """Distance (px) from the centre at which a profile sampled every CHORD_STEP_PX leaves the object; its whole
+    length when it never does.
+
+    The line leaves where the height drops below the pads' `level`. Where it drops off a wall, that crossing lies
+    outside the wall by part of the blur the resampled relief gives every edge, so the wall is placed where the
+    profile falls to half the height it had just before (`WALL_LOOKBACK_PX`) — never above the pads' level, which
+    is where a sloped side is met.
+    """
+    end = _first_below(profile, level)
+    if end is None:
+        return (len(profile) - 1) * CHORD_STEP_PX
+    before = max(0, int(end) - int(WALL_LOOKBACK_PX / CHORD_STEP_PX))
+    wall = _first_below(profile, max(level, float(profile[before]) / 2), before)
+    return (end if wall is None else min(end, wall)) * CHORD_STEP_PX
+
+
+def measure_chord(height_m: np.ndarray, row: int, col: int, angle: float, max_length_px: float,
+                  jaw_reach_m: float) -> Chord | None:
+    """The jaw opening at contact of a top-down grasp, measured in the relief (metres above the support plane).
+
+    Closing pads that reach `jaw_reach_m` below the surface at the centre (never lower than the table) meet whatever
+    stands above that level along the closing line: the chord is the run of such points through the centre.
+    A side that does not end within `max_length_px` counts that length, so an object too wide for the gripper
+    reads too wide. None when the centre is not on an object (the caller keeps the network's width there).
+    """
+    rows, cols = height_m.shape
+    r0, r1, c0, c1 = max(0, row - 1), min(rows, row + 2), max(0, col - 1), min(cols, col + 2)
+    centre = float(np.median(height_m[r0:r1, c0:c1]))
+    if centre < MIN_CHORD_RELIEF_M:
+        return None
+    level = max(centre - jaw_reach_m, MIN_CHORD_RELIEF_M)
+    ax, ay = math.cos(angle), -math.sin(angle)
+    steps = np.arange(0.0, max_length_px + CHORD_STEP_PX, CHORD_STEP_PX)
+    ends = []
+    for sign in (1.0, -1.0):
+        lines = [_bilinear(height_m, col + sign * steps * ax - k * ay, row + sign * steps * ay + k * ax)
+                 for k in CHORD_LINES_PX]
+        ends.append(_leaves_at(np.median(lines, axis=0), level))
+    return Chord(length_px=ends[0] + ends[1], midpoint_px=(ends[0] - ends[1]) / 2)
+
+
 def decode_grasps(
     q: np.ndarray,
     cos2: np.ndarray,
@@ -123,9 +210,11 @@ def decode_grasps(
     top_k: int = 1,
     min_quality: float = 0.0,
     px_per_m: float | None = None,
+    height_m: np.ndarray | None = None,
 ) -> list[PixelGrasp]:
     """Best grasps first. Quality is the smoothed Q at the peak, clipped to [0, 1]. Metric models need
-    `px_per_m` (`PreprocessConfig.model_px_per_m`) for the width in model pixels at the reference depth.
+    `px_per_m` (`PreprocessConfig.model_px_per_m`) for the width in model pixels at the reference depth;
+    with `cfg.measure_width` they also need `height_m`, the input's relief in metres, to measure the chord in.
 
     Only Q is smoothed as a whole map (peaks need it); angle and width are smoothed at the peaks alone, which
     gives the values `smooth_maps` would hold there at a fraction of the cost.
@@ -137,6 +226,16 @@ def decode_grasps(
                                             _smoothed_at(cos2, r, c, cfg.angle_sigma)))
         value = max(_smoothed_at(width, r, c, cfg.width_sigma), 0.0)
         width_m = None if cfg.width_max_m is None else value * cfg.width_max_m
-        grasps.append(PixelGrasp(u=float(c), v=float(r), angle=float(angle), width_px=value * width_unit(cfg, px_per_m),
+        u, v, width_px = float(c), float(r), value * width_unit(cfg, px_per_m)
+        chord = None
+        if cfg.measure_width and cfg.width_max_m is not None:
+            if height_m is None:
+                raise ValueError("measure_width needs the input's relief (height_m)")
+            chord = measure_chord(height_m, r, c, angle, width_unit(cfg, px_per_m), cfg.jaw_reach_m)
+        if chord is not None:
+            u += chord.midpoint_px * math.cos(angle)
+            v -= chord.midpoint_px * math.sin(angle)
+            width_px, width_m = chord.length_px, None
+        grasps.append(PixelGrasp(u=u, v=v, angle=float(angle), width_px=width_px,
                                  quality=float(np.clip(q_s[r, c], 0.0, 1.0)), width_m=width_m))
     return grasps

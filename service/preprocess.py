@@ -292,6 +292,12 @@ def depth_channel(depth_m: np.ndarray, crop: Crop, cfg: PreprocessConfig) -> np.
     return normalise_depth(filled, cfg)
 
 
+def input_relief_m(x: np.ndarray, cfg: PreprocessConfig) -> np.ndarray | None:
+    """The height above the support plane, in metres, that a metric input [C, S, S] holds in its depth channel (the
+    last); None for paper inputs, whose depth is min-max normalised. Heights beyond +-relief_scale_m read as clipped."""
+    return x[-1] * np.float32(cfg.relief_scale_m) if cfg.kind == "metric" else None
+
+
 def preprocess(
     depth_m: np.ndarray, rgb: np.ndarray | None, mode: str, cfg: PreprocessConfig, crop: Crop
 ) -> np.ndarray:

@@ -1,5 +1,6 @@
 """The metric view: the same scene gives the same model input at any height and with any camera, and a width map
 in metres decodes to the same opening everywhere."""
+from dataclasses import replace
 from types import SimpleNamespace
 
 import cv2
@@ -76,16 +77,17 @@ def test_no_reading_near_the_centre_or_a_scene_too_far_is_refused():
         choose_crop(np.full((480, 640), 500.0, np.float32), PRE, 474.0)
 
 
-def grasp_at_centre(width_m: float, height_m: float, width: int, rows: int, fx: float, roi=None) -> dict:
+def grasp_at_centre(width_m: float, height_m: float, width: int, rows: int, fx: float, roi=None, angle: float = 0.0,
+                    post: PostprocessConfig = POST) -> dict:
     """A perfect metric width map (constant `width_m`) with its Q peak on the box, through the service's decoding."""
     x, crop, depth = model_input(height_m, width, rows, fx, roi)
     size = PRE.input_size
     q = np.zeros((1, 1, size, size), np.float32)
     q[0, 0, size // 2, size // 2] = 1.0
-    outputs = {"q": q, "cos2": np.ones_like(q), "sin2": np.zeros_like(q),
-               "width": np.full_like(q, width_m / POST.width_max_m)}
-    manifest = Manifest(name="m", mode="rgbd", onnx_file="m.onnx", sha256="0", preprocess=PRE, postprocess=POST)
-    (g,) = frame_grasps(outputs, SimpleNamespace(manifest=manifest), crop, 1, 0.0)
+    outputs = {"q": q, "cos2": np.full_like(q, np.cos(2 * angle)), "sin2": np.full_like(q, np.sin(2 * angle)),
+               "width": np.full_like(q, width_m / post.width_max_m)}
+    manifest = Manifest(name="m", mode="rgbd", onnx_file="m.onnx", sha256="0", preprocess=PRE, postprocess=post)
+    (g,) = frame_grasps(outputs, x, SimpleNamespace(manifest=manifest), crop, 1, 0.0)
     options = SimpleNamespace(workspace=None, table_z=None, max_width_m=None)
     frame = Frame(depth, None, Pinhole(fx, fx * 471 / 474, width / 2, rows / 2), None, SimpleNamespace(options=options))
     return grasp_json(g, frame, 5)
@@ -100,3 +102,14 @@ def test_a_width_map_in_metres_decodes_to_those_metres_everywhere(width_m, roi):
             assert g["robot"]["width_m"] == pytest.approx(width_m, abs=0.001), (width, fx, h)
             z = g["camera"]["z"]
             assert g["pixel"]["width_px"] == pytest.approx(width_m * fx / z, rel=0.01)
+
+
+@pytest.mark.parametrize("with_roi", [False, True])
+def test_a_measured_opening_is_the_box_chord_at_any_height_and_with_any_camera(with_roi):
+    measured = replace(POST, measure_width=True)
+    across = np.pi / 2 - 0.5  # the closing axis along the box's short side (box_frame turns it by 0.5 rad)
+    for width, rows, fx in CAMERAS:
+        roi = (width // 2 - 120, rows // 2 - 100, 240, 200) if with_roi else None  # a roi around the box
+        for h in HEIGHTS:
+            g = grasp_at_centre(0.07, h, width, rows, fx, roi, angle=across, post=measured)  # the map says 7 cm
+            assert g["robot"]["width_m"] == pytest.approx(BOX[0], abs=0.002), (width, fx, h)

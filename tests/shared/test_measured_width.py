@@ -1,0 +1,88 @@
+"""The measured opening: the closing line through a grasp is followed in the relief to where the pads meet the
+object, the grasp moves to the chord's midpoint, and the network's width is kept where no object is under it."""
+import math
+
+import numpy as np
+import pytest
+
+from service.postprocess import MIN_CHORD_RELIEF_M, PostprocessConfig, decode_grasps, measure_chord
+
+SIZE = 304
+POST = PostprocessConfig(width_max_m=0.10, measure_width=True)
+PX_PER_M = SIZE / 0.25
+
+
+def box_relief(centre: tuple[float, float], across_px: float, along_px: float, angle: float,
+               height_m: float = 0.03) -> np.ndarray:
+    """Heights above the table of a box whose short side (across_px) lies along the image direction `angle`; each
+    pixel is the mean of 4 x 4 rays, as the resampled relief mixes heights at an edge."""
+    sub = (np.arange(SIZE * 4) + 0.5) / 4 - 0.5
+    yy, xx = np.meshgrid(sub, sub, indexing="ij")
+    ax, ay = math.cos(angle), -math.sin(angle)
+    dx, dy = xx - centre[0], yy - centre[1]
+    across, along = dx * ax + dy * ay, -dx * ay + dy * ax
+    inside = (np.abs(across) <= across_px / 2) & (np.abs(along) <= along_px / 2)
+    return (inside.reshape(SIZE, 4, SIZE, 4).mean(axis=(1, 3)) * height_m).astype(np.float32)
+
+
+def peak_maps(row: int, col: int, angle: float, width_m: float):
+    q = np.zeros((SIZE, SIZE), np.float32)
+    q[row, col] = 1.0
+    return (q, np.full_like(q, math.cos(2 * angle)), np.full_like(q, math.sin(2 * angle)),
+            np.full_like(q, width_m / POST.width_max_m))
+
+
+@pytest.mark.parametrize("angle", [0.0, 0.4, -1.2, math.pi / 2 - 0.01])
+@pytest.mark.parametrize("across_px", [20.0, 41.5, 70.0])
+def test_the_chord_of_a_box_is_its_width_across_the_closing_axis(angle, across_px):
+    height = box_relief((150.0, 160.0), across_px, 120.0, angle)
+    chord = measure_chord(height, 160, 150, angle, 122.0, POST.jaw_reach_m)
+    assert chord is not None
+    assert chord.length_px == pytest.approx(across_px, abs=1.0)
+    assert abs(chord.midpoint_px) <= 0.5
+
+
+def test_a_centre_beside_the_chord_midpoint_moves_onto_it():
+    angle, across = 0.3, 50.0
+    height = box_relief((150.0, 150.0), across, 120.0, angle)
+    off = 12.0  # the network's peak 12 px along the closing axis from the box's mid-line
+    col, row = round(150 + off * math.cos(angle)), round(150 - off * math.sin(angle))
+    (g,) = decode_grasps(*peak_maps(row, col, angle, 0.05), POST, px_per_m=PX_PER_M, height_m=height)
+    assert (g.u, g.v) == pytest.approx((150.0, 150.0), abs=1.0)
+    assert g.width_px == pytest.approx(across, abs=1.0)
+    assert g.width_m is None  # a length in the image now, turned into metres at the grasp's depth
+
+
+def test_pads_that_reach_only_part_way_down_meet_the_top_not_a_wider_base():
+    angle = 0.0
+    base = box_relief((150.0, 150.0), 90.0, 120.0, angle, height_m=0.02)
+    top = box_relief((150.0, 150.0), 30.0, 120.0, angle, height_m=0.08)
+    chord = measure_chord(np.maximum(base, top), 150, 150, angle, 122.0, jaw_reach_m=0.025)
+    assert chord.length_px == pytest.approx(30.0, abs=1.0)  # pads at 5.5 cm: the 2 cm base lies below them
+    chord = measure_chord(np.maximum(base, top), 150, 150, angle, 122.0, jaw_reach_m=0.07)
+    assert chord.length_px == pytest.approx(90.0, abs=1.0)  # pads down to 1 cm: they close on the base
+
+
+def test_a_single_noisy_reading_does_not_end_the_chord():
+    height = box_relief((150.0, 150.0), 60.0, 120.0, 0.0)
+    height[150, 140] = 0.0  # one dropped pixel on the closing line
+    assert measure_chord(height, 150, 150, 0.0, 122.0, 0.025).length_px == pytest.approx(60.0, abs=1.0)
+
+
+def test_an_object_wider_than_the_search_reads_at_least_that_wide():
+    height = box_relief((150.0, 150.0), 280.0, 280.0, 0.0)
+    chord = measure_chord(height, 150, 150, 0.0, 122.0, 0.025)
+    assert chord.length_px >= 2 * 122.0 - 1  # so validity refuses it as too wide
+
+
+def test_a_centre_on_the_table_keeps_the_network_width():
+    height = box_relief((60.0, 60.0), 30.0, 60.0, 0.0)
+    height += np.float32(MIN_CHORD_RELIEF_M / 4)  # table noise below the object threshold
+    (g,) = decode_grasps(*peak_maps(200, 200, 0.0, 0.05), POST, px_per_m=PX_PER_M, height_m=height)
+    assert g.width_m == pytest.approx(0.05, abs=1e-4)
+    assert (g.u, g.v) == (200.0, 200.0)
+
+
+def test_measuring_needs_the_relief():
+    with pytest.raises(ValueError, match="relief"):
+        decode_grasps(*peak_maps(150, 150, 0.0, 0.05), POST, px_per_m=PX_PER_M)
