@@ -34,6 +34,7 @@ class PostprocessConfig:
     width_max_m: float | None = None  # metric models: the width map is the chord in metres / width_max_m
     measure_width: bool = False  # metric models: the chord measured in the input's relief (module docstring)
     jaw_reach_m: float = 0.025  # the pads reach this far below the surface at the centre (Algorithm 1's descent)
+    pad_gap_m: float = 0.01  # a pad goes down into gaps at least this wide (thinner grooves are bridged)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -147,28 +148,36 @@ def _bilinear(image: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     return np.where(inside, top * (1 - fy) + bottom * fy, 0.0)
 
 
-def _first_below(profile: np.ndarray, level: float, start: int = 0) -> float | None:
-    """Sample position (interpolated) where the profile first drops below `level` from `start` on; None if never."""
-    below = np.nonzero(profile[start:] < level)[0]
-    if len(below) == 0:
+def _first_below(profile: np.ndarray, level: float, start: int = 0, gap: int = 1) -> float | None:
+    """Sample position (interpolated) from `start` on where the profile drops below `level` and stays below it for
+    `gap` samples (or to its end); None when it never does."""
+    below = profile[start:] < level
+    if not below.any():
         return None
-    k = start + int(below[0])
+    run = np.concatenate([np.cumsum(below[::-1])[::-1], [0]])  # run[i] - run[i + gap]: samples below in the window
+    n = len(below)
+    window = np.minimum(np.arange(n) + gap, n)
+    fits = np.nonzero(below & (run[:n] - run[window] >= window - np.arange(n)))[0]
+    if len(fits) == 0:
+        return None
+    k = start + int(fits[0])
     if k == 0:
         return 0.0
     inside, outside = float(profile[k - 1]), float(profile[k])
     return k - 1 + (inside - level) / max(inside - outside, 1e-9)
 
 
-def _leaves_at(profile: np.ndarray, level: float) -> float:
+def _leaves_at(profile: np.ndarray, level: float, gap: int) -> float:
     """Distance (px) from the centre at which a profile sampled every CHORD_STEP_PX leaves the object; its whole
     length when it never does.
 
-    The line leaves where the height drops below the pads' `level`. Where it drops off a wall, that crossing lies
-    outside the wall by part of the blur the resampled relief gives every edge, so the wall is placed where the
-    profile falls to half the height it had just before (`WALL_LOOKBACK_PX`) — never above the pads' level, which
-    is where a sloped side is met.
+    The line leaves where the height drops below the pads' `level` for at least `gap` samples: a pad cannot enter a
+    narrower groove or a crease between two parts, so the jaw meets what lies beyond it. Where the line drops off a
+    wall, that crossing lies outside the wall by part of the blur the resampled relief gives every edge, so the
+    wall is placed where the profile falls to half the height it had just before (`WALL_LOOKBACK_PX`) — never
+    above the pads' level, which is where a sloped side is met.
     """
-    end = _first_below(profile, level)
+    end = _first_below(profile, level, gap=gap)
     if end is None:
         return (len(profile) - 1) * CHORD_STEP_PX
     before = max(0, int(end) - int(WALL_LOOKBACK_PX / CHORD_STEP_PX))
@@ -177,11 +186,12 @@ def _leaves_at(profile: np.ndarray, level: float) -> float:
 
 
 def measure_chord(height_m: np.ndarray, row: int, col: int, angle: float, max_length_px: float,
-                  jaw_reach_m: float) -> Chord | None:
+                  jaw_reach_m: float, pad_gap_px: float) -> Chord | None:
     """The jaw opening at contact of a top-down grasp, measured in the relief (metres above the support plane).
 
     Closing pads that reach `jaw_reach_m` below the surface at the centre (never lower than the table) meet whatever
-    stands above that level along the closing line: the chord is the run of such points through the centre.
+    stands above that level along the closing line: the chord is the run of such points through the centre, across
+    gaps narrower than `pad_gap_px` (a pad cannot go down into them).
     A side that does not end within `max_length_px` counts that length, so an object too wide for the gripper
     reads too wide. None when the centre is not on an object (the caller keeps the network's width there).
     """
@@ -197,7 +207,7 @@ def measure_chord(height_m: np.ndarray, row: int, col: int, angle: float, max_le
     for sign in (1.0, -1.0):
         lines = [_bilinear(height_m, col + sign * steps * ax - k * ay, row + sign * steps * ay + k * ax)
                  for k in CHORD_LINES_PX]
-        ends.append(_leaves_at(np.median(lines, axis=0), level))
+        ends.append(_leaves_at(np.median(lines, axis=0), level, max(1, int(round(pad_gap_px / CHORD_STEP_PX)))))
     return Chord(length_px=ends[0] + ends[1], midpoint_px=(ends[0] - ends[1]) / 2)
 
 
@@ -231,7 +241,8 @@ def decode_grasps(
         if cfg.measure_width and cfg.width_max_m is not None:
             if height_m is None:
                 raise ValueError("measure_width needs the input's relief (height_m)")
-            chord = measure_chord(height_m, r, c, angle, width_unit(cfg, px_per_m), cfg.jaw_reach_m)
+            chord = measure_chord(height_m, r, c, angle, width_unit(cfg, px_per_m), cfg.jaw_reach_m,
+                                  cfg.pad_gap_m * px_per_m)
         if chord is not None:
             u += chord.midpoint_px * math.cos(angle)
             v -= chord.midpoint_px * math.sin(angle)

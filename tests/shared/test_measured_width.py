@@ -10,6 +10,7 @@ from service.postprocess import MIN_CHORD_RELIEF_M, PostprocessConfig, decode_gr
 SIZE = 304
 POST = PostprocessConfig(width_max_m=0.10, measure_width=True)
 PX_PER_M = SIZE / 0.25
+GAP_PX = POST.pad_gap_m * PX_PER_M
 
 
 def box_relief(centre: tuple[float, float], across_px: float, along_px: float, angle: float,
@@ -36,7 +37,7 @@ def peak_maps(row: int, col: int, angle: float, width_m: float):
 @pytest.mark.parametrize("across_px", [20.0, 41.5, 70.0])
 def test_the_chord_of_a_box_is_its_width_across_the_closing_axis(angle, across_px):
     height = box_relief((150.0, 160.0), across_px, 120.0, angle)
-    chord = measure_chord(height, 160, 150, angle, 122.0, POST.jaw_reach_m)
+    chord = measure_chord(height, 160, 150, angle, 122.0, POST.jaw_reach_m, GAP_PX)
     assert chord is not None
     assert chord.length_px == pytest.approx(across_px, abs=1.0)
     assert abs(chord.midpoint_px) <= 0.5
@@ -57,21 +58,29 @@ def test_pads_that_reach_only_part_way_down_meet_the_top_not_a_wider_base():
     angle = 0.0
     base = box_relief((150.0, 150.0), 90.0, 120.0, angle, height_m=0.02)
     top = box_relief((150.0, 150.0), 30.0, 120.0, angle, height_m=0.08)
-    chord = measure_chord(np.maximum(base, top), 150, 150, angle, 122.0, jaw_reach_m=0.025)
+    chord = measure_chord(np.maximum(base, top), 150, 150, angle, 122.0, jaw_reach_m=0.025, pad_gap_px=GAP_PX)
     assert chord.length_px == pytest.approx(30.0, abs=1.0)  # pads at 5.5 cm: the 2 cm base lies below them
-    chord = measure_chord(np.maximum(base, top), 150, 150, angle, 122.0, jaw_reach_m=0.07)
+    chord = measure_chord(np.maximum(base, top), 150, 150, angle, 122.0, jaw_reach_m=0.07, pad_gap_px=GAP_PX)
     assert chord.length_px == pytest.approx(90.0, abs=1.0)  # pads down to 1 cm: they close on the base
 
 
 def test_a_single_noisy_reading_does_not_end_the_chord():
     height = box_relief((150.0, 150.0), 60.0, 120.0, 0.0)
     height[150, 140] = 0.0  # one dropped pixel on the closing line
-    assert measure_chord(height, 150, 150, 0.0, 122.0, 0.025).length_px == pytest.approx(60.0, abs=1.0)
+    assert measure_chord(height, 150, 150, 0.0, 122.0, 0.025, GAP_PX).length_px == pytest.approx(60.0, abs=1.0)
+
+
+def test_a_groove_narrower_than_a_pad_is_bridged_and_a_wide_gap_ends_the_chord():
+    left = box_relief((130.0, 150.0), 30.0, 100.0, 0.0)
+    for gap_px, expected in ((4.0, 64.0), (20.0, 30.0)):
+        right = box_relief((130.0 + 30.0 + gap_px, 150.0), 30.0, 100.0, 0.0)
+        chord = measure_chord(np.maximum(left, right), 150, 130, 0.0, 122.0, 0.025, GAP_PX)
+        assert chord.length_px == pytest.approx(expected, abs=1.0), gap_px
 
 
 def test_an_object_wider_than_the_search_reads_at_least_that_wide():
     height = box_relief((150.0, 150.0), 280.0, 280.0, 0.0)
-    chord = measure_chord(height, 150, 150, 0.0, 122.0, 0.025)
+    chord = measure_chord(height, 150, 150, 0.0, 122.0, 0.025, GAP_PX)
     assert chord.length_px >= 2 * 122.0 - 1  # so validity refuses it as too wide
 
 
