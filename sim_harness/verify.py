@@ -22,7 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from client import Grasp, GraspClient
-from sim_harness.dataset import GeneratorConfig, image_stem
+from sim_harness.dataset import FIRST_IMAGE, GeneratorConfig, image_stem
 from sim_harness.gripper import Gripper, GripperConfig, tcp_pose
 from sim_harness.labelling import TrialConfig, execute_grasp
 from sim_harness.objects import ObjectLoader, TextureBank, object_set
@@ -84,12 +84,18 @@ def generator_config(data: Path) -> tuple[GeneratorConfig, int]:
     return replace(GeneratorConfig(), objects=cfg["objects"], scene=scene, gripper=gripper), int(summary["seed"])
 
 
-def verify(client: GraspClient, data: Path, images: int, mode: str, margin_m: float) -> list[dict]:
+def split_indices(split: Path, subset: str) -> list[int]:
+    """The dataset indices of a training split's subset (its image ids are `NN/pcdNNNN`, as `image_stem` writes)."""
+    ids = json.loads(split.read_text())[subset]
+    return sorted(int(Path(image_id).name[3:]) - FIRST_IMAGE for image_id in ids)
+
+
+def verify(client: GraspClient, data: Path, indices: list[int], mode: str, margin_m: float) -> list[dict]:
     cfg, seed = generator_config(data)
     cache = SceneCache(cfg, seed)
     records = []
     try:
-        for i in tqdm(range(images), desc="verify", unit="img"):
+        for i in tqdm(indices, desc="verify", unit="img"):
             stem = image_stem(data, i)
             meta = json.loads(Path(f"{stem}meta.json").read_text())
             depth = cv2.imread(f"{stem}d.tiff", cv2.IMREAD_UNCHANGED)
@@ -117,6 +123,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     planner.add_argument("--serve", metavar="MODEL_DIR", help="serve this model folder on a free port for the run")
     parser.add_argument("--data", type=Path, required=True, help="a dataset written by `python -m sim_harness dataset`")
     parser.add_argument("--images", type=int, default=None, help="verify the first N images (default: all)")
+    parser.add_argument("--split", type=Path, help="a training run's split.json: verify one of its subsets instead "
+                                                   "(e.g. the validation images, to choose settings on)")
+    parser.add_argument("--subset", choices=("train", "val", "test"), default="val", help="with --split (default val)")
     parser.add_argument("--mode", choices=("depth", "grey_depth", "rgbd"), default="rgbd")
     parser.add_argument("--opening-margin", type=float, default=0.02,
                         help="clearance added to width_m when the gripper opens (default 0.02 m, as the trials)")
@@ -124,16 +133,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    images = args.images or json.loads((args.data / "dataset.json").read_text())["images"]
+    if args.split is not None:
+        indices = split_indices(args.split, args.subset)[:args.images]
+    else:
+        indices = list(range(args.images or json.loads((args.data / "dataset.json").read_text())["images"]))
     args.out.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:
         url = stack.enter_context(serve(args.serve, args.out / "service.log")) if args.serve else args.server
         client = stack.enter_context(GraspClient(url, timeout=120.0))
-        records = verify(client, args.data, images, args.mode, args.opening_margin)
+        records = verify(client, args.data, indices, args.mode, args.opening_margin)
     n = len(records)
     summary = {"images": n, "scenes": len({r["scene"] for r in records}),
                "top1_success": sum(r["top1"] for r in records) / n, "top5_success": sum(r["top5"] for r in records) / n,
-               "data": str(args.data), "mode": args.mode, "planner": args.serve or args.server}
+               "data": str(args.data), "split": None if args.split is None else f"{args.split}:{args.subset}",
+               "mode": args.mode, "planner": args.serve or args.server}
     (args.out / "verify.json").write_text(json.dumps({"summary": summary, "per_image": records}, indent=1))
     print(f"sim-verified on {n} images of {summary['scenes']} scenes ({args.mode}): top-1 success "
           f"{summary['top1_success']:.1%}, top-5 {summary['top5_success']:.1%}")
