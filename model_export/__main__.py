@@ -75,7 +75,7 @@ def cmd_export(args: argparse.Namespace) -> None:
     from model_export.export import export
 
     manifest = export(args.checkpoint, args.out, args.evaluation, args.name, args.version, width=args.width,
-                      q_sigma=args.q_sigma)
+                      select_sigma=args.select_sigma)
     print(f"wrote {args.out} and {Path(args.out).with_suffix('.json')}: {manifest.mode}, "
           f"{manifest.parameters:,} parameters, parity {manifest.evaluation['onnx_parity_max_abs_diff']:.1e}, "
           f"sha256 {manifest.sha256[:12]}...")
@@ -171,9 +171,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--width", choices=["measured", "network"], default="measured",
                    help="metric models: the opening the service reports, measured along the closing line in the "
                         "input's relief (default) or read from the network's width map")
-    p.add_argument("--q-sigma", type=float, help="the Gaussian the Q map is smoothed with before its peaks are taken, "
-                                                 "in model pixels (default: the checkpoint's); choose it on "
-                                                 "validation images (`sim_harness verify --split`)")
+    p.add_argument("--select-sigma", type=float,
+                   help="pick grasps on the Q map smoothed with this Gaussian, in model pixels (default: the Q "
+                        "smoothing, 2); the reported quality keeps the Q smoothing. Choose it on validation images "
+                        "(`sim_harness verify --split`)")
     p.set_defaults(func=cmd_export)
 
     from model_export import quantize, triton

@@ -73,10 +73,10 @@ def package_version() -> str:
 
 def export(checkpoint: str | Path, out: str | Path, evaluation: list[str | Path] | None = None,
            name: str | None = None, version: str | None = None, seed: int = 0, width: str = "measured",
-           q_sigma: float | None = None) -> Manifest:
+           select_sigma: float | None = None) -> Manifest:
     """Export, verify parity, and write the manifest beside the ONNX file. `width` (metric models): "measured"
-    makes the service measure the opening in the input's relief, "network" read it from the width map; `q_sigma`
-    replaces the checkpoint's Q smoothing (a decoding choice made on validation images)."""
+    makes the service measure the opening in the input's relief, "network" read it from the width map; `select_sigma`
+    sets the smoothing of Q that grasps are picked on (a decoding choice made on validation images)."""
     out = Path(out)
     if out.suffix != ".onnx":
         raise ValueError(f"{out}: the output must be a .onnx path")
@@ -86,8 +86,8 @@ def export(checkpoint: str | Path, out: str | Path, evaluation: list[str | Path]
     pre, post = configs_from_checkpoint(state)
     if post.width_max_m is not None:
         post = replace(post, measure_width=width == "measured")
-    if q_sigma is not None:
-        post = replace(post, q_sigma=q_sigma)
+    if select_sigma is not None:
+        post = replace(post, select_sigma=select_sigma)
     channels = MODES[state["mode"]]
     export_onnx(model, channels, pre.input_size, out)
     x = np.random.default_rng(seed).random((2, channels, pre.input_size, pre.input_size), dtype=np.float32)

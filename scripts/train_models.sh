@@ -42,17 +42,17 @@ for mode in grey_depth depth; do
     --width-weight 10
 done
 
-# Decoding: widths measured in the relief (the export default for metric models) and Q smoothed with sigma 8 model
-# pixels before its peak is taken (chosen on the validation images by `sim_harness verify --split ... --subset val`:
-# top-1 58 / 69 / 74 / 78 / 76 / 73 % for sigma 2 / 4 / 6 / 8 / 10 / 12). Exported once to evaluate the ONNX as
-# served, then again with that evaluation in the manifest.
-Q_SIGMA=${Q_SIGMA:-8}
+# Decoding: widths measured in the relief (the export default for metric models), and grasps picked on Q smoothed
+# with sigma 8 model pixels (chosen on the validation images by `sim_harness verify --split ... --subset val`:
+# top-1 58 / 69 / 74 / 78 / 76 / 73 % for sigma 2 / 4 / 6 / 8 / 10 / 12); quality stays Q smoothed with sigma 2.
+# Exported once to evaluate the ONNX as served, then again with that evaluation in the manifest.
+SELECT_SIGMA=${SELECT_SIGMA:-8}
 for mode in rgbd grey_depth depth; do
   run=runs/ugnet_$mode
   onnx=service/models/ugnet_$mode.onnx
-  "$PY" -m model_export export --checkpoint "$run/best.pt" --out "$onnx" --q-sigma "$Q_SIGMA"
+  "$PY" -m model_export export --checkpoint "$run/best.pt" --out "$onnx" --select-sigma "$SELECT_SIGMA"
   "$PY" -m model_export evaluate --onnx "$onnx" --data "$OBJECT_TEST" --out "$run/object_wise.json"
-  "$PY" -m model_export export --checkpoint "$run/best.pt" --out "$onnx" --q-sigma "$Q_SIGMA" \
+  "$PY" -m model_export export --checkpoint "$run/best.pt" --out "$onnx" --select-sigma "$SELECT_SIGMA" \
     --evaluation "$run/object_wise.json"
 done
 for mode in rgbd depth grey_depth; do

@@ -27,6 +27,7 @@ class PostprocessConfig:
     """Every constant of the maps -> grasps decoding; recorded in the model manifest."""
 
     q_sigma: float = 2.0
+    select_sigma: float | None = None  # grasps are the peaks of Q smoothed with this (None: q_sigma)
     angle_sigma: float = 2.0
     width_sigma: float = 1.0
     nms_radius_px: int = 10  # in map pixels: two grasps closer than this are one grasp
@@ -122,6 +123,7 @@ def find_peaks(q: np.ndarray, top_k: int, min_quality: float, nms_radius_px: int
     return kept
 
 
+PEAK_POOL = 64  # with a quality floor and select_sigma, the peaks the floor is applied to
 CHORD_STEP_PX = 0.5  # the closing line is sampled every half map pixel
 MIN_CHORD_RELIEF_M = 0.004  # below this height the line is on the table: the pads pass over it
 WALL_LOOKBACK_PX = 3.0  # a wall's top is read this far inside the crossing (wider than the relief's edge blur)
@@ -222,16 +224,25 @@ def decode_grasps(
     px_per_m: float | None = None,
     height_m: np.ndarray | None = None,
 ) -> list[PixelGrasp]:
-    """Best grasps first. Quality is the smoothed Q at the peak, clipped to [0, 1]. Metric models need
+    """Best grasps first. Grasps are the peaks of Q smoothed with `select_sigma` (where set; else `q_sigma`): a wider
+    Gaussian prefers the middle of a region of good grasps, which tolerates the robot's position error, to a lone
+    spike at an object's corner. Quality is Q smoothed with `q_sigma` there, clipped to [0, 1]. Metric models need
     `px_per_m` (`PreprocessConfig.model_px_per_m`) for the width in model pixels at the reference depth;
     with `cfg.measure_width` they also need `height_m`, the input's relief in metres, to measure the chord in.
 
     Only Q is smoothed as a whole map (peaks need it); angle and width are smoothed at the peaks alone, which
     gives the values `smooth_maps` would hold there at a fraction of the cost.
     """
-    q_s = _blur(np.asarray(q, dtype=np.float32), cfg.q_sigma)
+    q = np.asarray(q, dtype=np.float32)
+    q_s = _blur(q, cfg.q_sigma)
+    if cfg.select_sigma is None:
+        peaks = find_peaks(q_s, top_k, min_quality, cfg.nms_radius_px)
+    else:  # peaks of the wider smoothing, kept where their quality passes
+        pool = find_peaks(_blur(q, cfg.select_sigma), top_k if min_quality <= 0 else PEAK_POOL, -np.inf,
+                          cfg.nms_radius_px)
+        peaks = [(r, c) for r, c in pool if q_s[r, c] >= min_quality][:top_k]
     grasps = []
-    for r, c in find_peaks(q_s, top_k, min_quality, cfg.nms_radius_px):
+    for r, c in peaks:
         angle = wrap_angle(0.5 * math.atan2(_smoothed_at(sin2, r, c, cfg.angle_sigma),
                                             _smoothed_at(cos2, r, c, cfg.angle_sigma)))
         value = max(_smoothed_at(width, r, c, cfg.width_sigma), 0.0)

@@ -74,3 +74,24 @@ def test_values_at_peaks_equal_the_smoothed_maps():
         if 6 <= r < 58 and 6 <= c < 58:  # away from the border, where blurs pad differently
             assert g.angle == pytest.approx(float(angle[r, c]), abs=1e-4)
             assert g.width_px == pytest.approx(float(width_px[r, c]), rel=1e-4)
+
+
+def test_a_wide_selection_smoothing_prefers_a_broad_region_of_good_grasps_to_a_lone_spike():
+    q = np.zeros((304, 304), np.float32)
+    q[60:120, 180:240] = 0.8  # a 60 px region where every grasp holds
+    q[196:205, 96:105] = 1.0  # a spot of 9 px that the network scored higher
+    cos2, sin2, width = np.ones_like(q), np.zeros_like(q), np.full_like(q, 0.4)
+    (spike,) = decode_grasps(q, cos2, sin2, width, CFG)
+    assert (spike.u, spike.v) == (100.0, 200.0)
+    (g,) = decode_grasps(q, cos2, sin2, width, PostprocessConfig(select_sigma=8.0))
+    assert 180 <= g.u < 240 and 60 <= g.v < 120
+    assert g.quality == pytest.approx(0.8, abs=0.01)  # quality is still Q at the paper's smoothing
+
+
+def test_a_quality_floor_with_selection_smoothing_skips_peaks_below_it():
+    q = np.zeros((304, 304), np.float32)
+    q[60:120, 180:240] = 0.3  # broad but poor
+    q[200:206, 100:106] = 0.9  # small but good
+    args = (q, np.ones_like(q), np.zeros_like(q), np.full_like(q, 0.4))
+    grasps = decode_grasps(*args, PostprocessConfig(select_sigma=8.0), top_k=1, min_quality=0.5)
+    assert len(grasps) == 1 and (grasps[0].u, grasps[0].v) == pytest.approx((102.5, 202.5), abs=1.5)
