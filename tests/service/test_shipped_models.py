@@ -10,7 +10,7 @@ from fastapi.testclient import TestClient
 
 from service.app import create_app
 from service.manifest import Manifest
-from service.registry import held_out_accuracy
+from service.registry import default_rank
 from service.settings import DEFAULT_MODEL_DIR, Settings
 
 MANIFESTS = sorted(DEFAULT_MODEL_DIR.glob("*.json"))
@@ -75,7 +75,7 @@ def test_default_model_follows_the_channels_sent(client):
     d = {"data": b64png((depth * 1000).astype(np.uint16)), "encoding": "png", "depth_scale": 0.001}
     with_rgb = {"depth": d, "rgb": {"data": b64png(rgb[:, :, ::-1]), "encoding": "png"}, "intrinsics": K}
     shipped = [Manifest.load(DEFAULT_MODEL_DIR / f"ugnet_{mode}.json") for mode in ("rgbd", "grey_depth", "depth")]
-    best = max(shipped, key=held_out_accuracy)  # the manifests' object-wise figures decide the mode
+    best = max(shipped, key=default_rank)  # closed-loop success where recorded, then object-wise accuracy
     served = client.app.state.registry.by_mode(best.mode)  # the source, or its variant where it earned that here
     assert served.name in (best.name, f"{best.name}_int8")
     assert client.post("/grasp", json=with_rgb).json()["model"]["name"] == served.name
