@@ -1,7 +1,8 @@
 """Summaries of closed-loop trials: summary.json, Table I in Markdown beside the paper's figures, a bar plot.
 
 Works from the `trials.jsonl` records alone, so runs of different modes (one per `trials` command) can be
-merged into one table. Rates are percentages of all trials at that height, as the paper counts them.
+merged into one table. Rates are percentages of all trials at that height, as the paper counts them, with Wilson 95 %
+intervals. Failures are counted by cause (`failure_cause`).
 """
 from __future__ import annotations
 
@@ -26,6 +27,40 @@ def _rate(flags: list[bool]) -> float:
     return 100.0 * float(np.mean(flags)) if flags else math.nan
 
 
+PUSH_M = 0.01  # an object pushed this far by the descending gripper was hit before the jaws closed
+FAILURE_CAUSES = ("refused", "missed_centre", "collision", "slipped", "unknown")
+
+
+def failure_cause(record: dict[str, Any]) -> str | None:
+    """Why a trial failed, from its record; None for a success.
+
+    refused: no grasp was executed (every one returned was invalid or unreachable; `rejected` says why);
+    missed_centre: the grasp centre was not on the object in the frame the planner saw; collision: the descending
+    gripper pushed the object more than PUSH_M before it closed (a finger landed on it: opening too narrow or the
+    closing axis wrong for the shape); slipped: centred, not pushed, and still not held (squeezed out while closing
+    or lost while lifting). Records written before these fields existed read `unknown`.
+    """
+    if record["success"]:
+        return None
+    if not record["executed"]:
+        return "refused"
+    if "centre_on_object" not in record or "pushed_before_close_m" not in record:
+        return "unknown"
+    if not record["centre_on_object"]:
+        return "missed_centre"
+    return "collision" if record["pushed_before_close_m"] > PUSH_M else "slipped"
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float] | None:
+    """95 % interval of a success rate, in percent (Wilson: honest at rates near 0 or 100 % and few trials)."""
+    if trials == 0:
+        return None
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
+    return 100.0 * max(0.0, centre - half), 100.0 * min(1.0, centre + half)
+
+
 def _stats_ms(values: Iterable[float | None]) -> dict[str, float | None]:
     v = np.array([x for x in values if x is not None and math.isfinite(x)], float)
     if not len(v):
@@ -37,6 +72,8 @@ def _group(records: list[dict[str, Any]]) -> dict[str, Any]:
     return {
         "trials": len(records),
         "success_rate": _rate([r["success"] for r in records]),
+        "success_ci95": wilson_interval(sum(r["success"] for r in records), len(records)),
+        "failures": {cause: sum(failure_cause(r) == cause for r in records) for cause in FAILURE_CAUSES},
         "strict_success_rate": _rate([r["strict_success"] for r in records]),
         "robust_rate": _rate([r["robust"] for r in records]),
         "executed_rate": _rate([r["executed"] for r in records]),
@@ -102,9 +139,17 @@ def table_markdown(summary: dict[str, Any]) -> str:
         fmt = [("–" if v is None else f"{v:.1f}") for v in (o["planning_ms"]["median"], o["round_trip_ms"]["median"])]
         timing.append(f"| {run['mode']} / {run['robot']} ({run['model']['name']}) | {o['trials']} | {fmt[0]} | "
                       f"{fmt[1]} | {o['seconds_per_trial']:.2f} |")
+    causes = ["", "| Run | " + " | ".join(f"{c} failures" for c in FAILURE_CAUSES) + " | success, 95 % interval |",
+              "|---|" + "---|" * (len(FAILURE_CAUSES) + 1)]
+    for run in runs:
+        o = run["overall"]
+        ci = o["success_ci95"]
+        interval = "–" if ci is None else f"{o['success_rate']:.1f} % [{ci[0]:.1f}, {ci[1]:.1f}]"
+        causes.append(f"| {run['mode']} / {run['robot']} | " + " | ".join(str(o["failures"][c]) for c in FAILURE_CAUSES)
+                      + f" | {interval} |")
     note = ("\nOurs in simulation; the paper's physical-robot figures (Table I) in brackets. Success: the paper's "
             "rule (gripper not completely closed); strict: object lifted >= 10 cm between the fingers.\n")
-    return "\n".join(lines + timing) + "\n" + note
+    return "\n".join(lines + timing + causes) + "\n" + note
 
 
 def plot_bars(summary: dict[str, Any], path: Path) -> None:

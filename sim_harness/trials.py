@@ -11,7 +11,9 @@ Every trial's generator is seeded from (seed, height, index) alone, so a run is 
 of different modes meet the same scenes, and an interrupted run resumes where it stopped. Grasps are executed
 as the dataset's labeller tested them (same depth into the object, same table clearance). Output: trials.jsonl
 (one line per trial, enough to replay it), summary.json, table_i.md (Table I beside the paper's) and
-table_i.png, written by `report.py`.
+table_i.png, written by `report.py`. Each record also carries what a failure's cause is read from: whether the
+grasp centre lay on the object in the frame the planner saw (its segmentation), and how far the object was pushed
+while the gripper descended, before it closed.
 """
 from __future__ import annotations
 
@@ -176,6 +178,7 @@ class TrialRunner:
         if accepted is not None:
             g, frame, rank = accepted
             record["grasp"], record["grasp_rank"] = asdict(g), rank
+            record["centre_on_object"] = centre_on_object(frame.segmentation, g.pixel.u, g.pixel.v, obj.body)
             if self.snapshot_dir is not None:
                 save_png(str(self.snapshot_dir / f"{record['trial']}.png"), draw_grasps(frame.rgb, [g]))
             record.update(self._execute(robot, obj.body, g, table_z, start_pose))
@@ -188,6 +191,7 @@ class TrialRunner:
         robot.reset_home(float(np.clip(g.robot.width_m + cfg.opening_margin_m, 0.0, robot.max_opening_m)))
         robot.move_to(pre, cfg.approach_s)
         robot.move_to(tcp, cfg.descend_s)
+        pushed = float(np.linalg.norm(np.subtract(self.physics.pose(body).position, start_pose.position)[:2]))
         robot.close(cfg.close_s)
         robot.move_to(Pose((tcp.position[0], tcp.position[1], tcp.position[2] + cfg.lift_m), tcp.orientation),
                       cfg.lift_s)
@@ -198,8 +202,16 @@ class TrialRunner:
         touching = list(robot.touching(body))
         success = opening > cfg.closed_opening_m
         return {"executed": True, "opening_m": opening, "lift_m": lift, "fingers_touching": touching,
+                "pushed_before_close_m": pushed,
                 "success": success, "strict_success": bool(lift >= cfg.strict_lift_m and all(touching)),
                 "robust": bool(success and g.quality > cfg.robust_quality)}
+
+
+def centre_on_object(segmentation: np.ndarray, u: float, v: float, body: int) -> bool:
+    """Whether the frame pixel nearest (u, v) shows the object (PyBullet's segmentation holds body ids)."""
+    rows, cols = segmentation.shape
+    col, row = int(round(u)), int(round(v))
+    return bool(0 <= row < rows and 0 <= col < cols and segmentation[row, col] == body)
 
 
 def read_records(path: Path) -> list[dict[str, Any]]:

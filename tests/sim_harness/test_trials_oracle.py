@@ -40,6 +40,7 @@ def test_oracle_grasps_simple_shapes_with_strict_success(tmp_path, robot, trials
     assert len(records) == 2 * trials
     assert strict >= 0.9, [(r["object"], r["rejected"], r["lift_m"]) for r in records]
     assert all(r["success"] for r in records if r["strict_success"])  # strict implies the paper's rule
+    assert all(r["centre_on_object"] for r in records if r["executed"])  # the oracle aims at the object
 
 
 def test_run_is_deterministic_for_a_seed_and_resumes(tmp_path):
