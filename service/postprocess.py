@@ -247,13 +247,13 @@ def decode_grasps(
                                             _smoothed_at(cos2, r, c, cfg.angle_sigma)))
         value = max(_smoothed_at(width, r, c, cfg.width_sigma), 0.0)
         width_m = None if cfg.width_max_m is None else value * cfg.width_max_m
-        u, v, width_px = float(c), float(r), value * width_unit(cfg, px_per_m)
+        unit = width_unit(cfg, px_per_m)
+        u, v, width_px = float(c), float(r), value * unit
         chord = None
         if cfg.measure_width and cfg.width_max_m is not None:
             if height_m is None:
                 raise ValueError("measure_width needs the input's relief (height_m)")
-            chord = measure_chord(height_m, r, c, angle, width_unit(cfg, px_per_m), cfg.jaw_reach_m,
-                                  cfg.pad_gap_m * px_per_m)
+            chord = measure_chord(height_m, r, c, angle, unit, cfg.jaw_reach_m, cfg.pad_gap_m * px_per_m)
         if chord is not None:
             u += chord.midpoint_px * math.cos(angle)
             v -= chord.midpoint_px * math.sin(angle)

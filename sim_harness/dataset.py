@@ -72,6 +72,11 @@ def image_stem(out: Path, index: int) -> Path:
     return out / f"{n // 100:02d}" / f"pcd{n:04d}"
 
 
+def image_index(image_id: str) -> int:
+    """The dataset index of an image id `NN/pcdNNNN` (a stem relative to the dataset, as splits name images)."""
+    return int(Path(image_id).name[len("pcd"):]) - FIRST_IMAGE
+
+
 def scene_path(out: Path, scene: int) -> Path:
     return out / "scenes" / f"scene{scene:05d}.json"
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -69,11 +69,12 @@ def _stats_ms(values: Iterable[float | None]) -> dict[str, float | None]:
 
 
 def _group(records: list[dict[str, Any]]) -> dict[str, Any]:
+    causes = Counter(failure_cause(r) for r in records)
     return {
         "trials": len(records),
         "success_rate": _rate([r["success"] for r in records]),
         "success_ci95": wilson_interval(sum(r["success"] for r in records), len(records)),
-        "failures": {cause: sum(failure_cause(r) == cause for r in records) for cause in FAILURE_CAUSES},
+        "failures": {cause: causes[cause] for cause in FAILURE_CAUSES},
         "strict_success_rate": _rate([r["strict_success"] for r in records]),
         "robust_rate": _rate([r["robust"] for r in records]),
         "executed_rate": _rate([r["executed"] for r in records]),

@@ -22,7 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from client import Grasp, GraspClient
-from sim_harness.dataset import FIRST_IMAGE, GeneratorConfig, image_stem
+from sim_harness.dataset import GeneratorConfig, image_index, image_stem
 from sim_harness.gripper import Gripper, GripperConfig, tcp_pose
 from sim_harness.labelling import TrialConfig, execute_grasp
 from sim_harness.objects import ObjectLoader, TextureBank, object_set
@@ -85,9 +85,8 @@ def generator_config(data: Path) -> tuple[GeneratorConfig, int]:
 
 
 def split_indices(split: Path, subset: str) -> list[int]:
-    """The dataset indices of a training split's subset (its image ids are `NN/pcdNNNN`, as `image_stem` writes)."""
-    ids = json.loads(split.read_text())[subset]
-    return sorted(int(Path(image_id).name[3:]) - FIRST_IMAGE for image_id in ids)
+    """The dataset indices of a training split's subset."""
+    return sorted(image_index(image_id) for image_id in json.loads(split.read_text())[subset])
 
 
 def verify(client: GraspClient, data: Path, indices: list[int], mode: str, margin_m: float) -> list[dict]:
