@@ -25,8 +25,8 @@ def cmd_train(args: argparse.Namespace) -> None:
 
     cfg = TrainConfig(
         data=args.data, mode=args.mode, out=args.out, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-        arch=args.arch, seed=args.seed, split=args.split, split_kind=args.split_kind, layout=args.layout,
-        resume=args.resume, max_steps=args.max_steps, val_every=args.val_every,
+        arch=args.arch, seed=args.seed, split=args.split, extend_split=args.extend_split, split_kind=args.split_kind,
+        layout=args.layout, resume=args.resume, max_steps=args.max_steps, val_every=args.val_every,
         checkpoint_every=args.checkpoint_every, threads=args.threads, workers=args.workers,
         augment=not args.no_augment, input_size=args.input_size, preprocess=args.preprocess,
         crop_fraction=args.crop_fraction, field_of_view_m=args.field_of_view, unlabelled_weight=args.unlabelled_weight,
@@ -110,6 +110,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seeds the split, the initial weights, the batch order and the augmentation")
     split = p.add_mutually_exclusive_group()
     split.add_argument("--split", help="split JSON to use (default: make one and save it as OUT/split.json)")
+    split.add_argument("--extend-split", metavar="SPLIT",
+                       help="object-wise split JSON of an earlier, smaller generation of the same data: its objects "
+                            "keep their side, new objects are split by --seed (to go on training a model on more data)")
     split.add_argument("--split-kind", choices=["image", "object"], default="image",
                        help="how to make the split: image-wise or object-wise 80/20")
     p.add_argument("--layout", choices=["auto", "cornell", "jacquard"], default="auto")

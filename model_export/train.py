@@ -29,7 +29,7 @@ from model_export.augment import METRIC, AugmentConfig
 from model_export.checkpoint import load_checkpoint, save_checkpoint
 from model_export.datasets import load_dataset
 from model_export.datasets.sample import GraspSample
-from model_export.datasets.splits import Split, make_split
+from model_export.datasets.splits import Split, extend_split, make_split
 from model_export.datasets.torch_dataset import GraspDataset
 from model_export.evaluate import score_maps
 from model_export.example import make_example, target_maps
@@ -51,6 +51,7 @@ class TrainConfig:
     arch: str = "ugnet_v2"
     seed: int = 0
     split: str | None = None
+    extend_split: str | None = None  # an object-wise split of an earlier, smaller generation of the data
     split_kind: str = "image"
     layout: str = "auto"
     resume: bool = False
@@ -190,6 +191,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         split = Split(**state["split"])
     elif cfg.split:
         split = Split.load(cfg.split)
+    elif cfg.extend_split:
+        split = extend_split(Split.load(cfg.extend_split), samples, cfg.seed)
     else:
         split = make_split(samples, cfg.split_kind, cfg.seed)
     split.save(out / "split.json")

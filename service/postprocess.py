@@ -92,14 +92,23 @@ def width_unit(cfg: PostprocessConfig, px_per_m: float | None = None) -> float:
 
 
 def _smoothed_at(image: np.ndarray, r: int, c: int, sigma: float) -> float:
-    """Gaussian-smoothed value of one pixel: what the blurred map holds there, without blurring the whole map."""
+    """What `_blur(image, sigma)` holds at one pixel (the same kernel radius and reflected border), without
+    blurring the whole map."""
     if sigma <= 0:
         return float(image[r, c])
     k = int(round(4 * sigma))  # the radius OpenCV uses for float images
-    r0, r1, c0, c1 = max(0, r - k), min(image.shape[0], r + k + 1), max(0, c - k), min(image.shape[1], c + k + 1)
-    yy, xx = np.mgrid[r0:r1, c0:c1]
-    weights = np.exp(-((yy - r) ** 2 + (xx - c) ** 2) / (2 * sigma**2))
-    return float((image[r0:r1, c0:c1] * weights).sum() / weights.sum())
+    offsets = np.arange(-k, k + 1)
+    weights = np.exp(-(offsets**2) / (2 * sigma**2))
+    weights /= weights.sum()
+    rows, cols = _reflect(r + offsets, image.shape[0]), _reflect(c + offsets, image.shape[1])
+    return float(weights @ image[np.ix_(rows, cols)].astype(np.float64) @ weights)
+
+
+def _reflect(index: np.ndarray, size: int) -> np.ndarray:
+    """Indices folded back into [0, size) as cv2.BORDER_REFLECT does (the edge pixel repeated: fedcba|abcdef)."""
+    period = 2 * size
+    folded = np.mod(index, period)
+    return np.where(folded < size, folded, period - 1 - folded)
 
 
 def find_peaks(q: np.ndarray, top_k: int, min_quality: float, nms_radius_px: int) -> list[tuple[int, int]]:
@@ -230,19 +239,20 @@ def decode_grasps(
     `px_per_m` (`PreprocessConfig.model_px_per_m`) for the width in model pixels at the reference depth;
     with `cfg.measure_width` they also need `height_m`, the input's relief in metres, to measure the chord in.
 
-    Only Q is smoothed as a whole map (peaks need it); angle and width are smoothed at the peaks alone, which
-    gives the values `smooth_maps` would hold there at a fraction of the cost.
+    Only the map the peaks are found on is smoothed as a whole; quality (with select_sigma), angle and width are
+    smoothed at the peaks alone, which gives the values `smooth_maps` would hold there at a fraction of the cost.
     """
     q = np.asarray(q, dtype=np.float32)
-    q_s = _blur(q, cfg.q_sigma)
     if cfg.select_sigma is None:
-        peaks = find_peaks(q_s, top_k, min_quality, cfg.nms_radius_px)
+        q_s = _blur(q, cfg.q_sigma)
+        peaks = [(r, c, float(q_s[r, c])) for r, c in find_peaks(q_s, top_k, min_quality, cfg.nms_radius_px)]
     else:  # peaks of the wider smoothing, kept where their quality passes
         pool = find_peaks(_blur(q, cfg.select_sigma), top_k if min_quality <= 0 else PEAK_POOL, -np.inf,
                           cfg.nms_radius_px)
-        peaks = [(r, c) for r, c in pool if q_s[r, c] >= min_quality][:top_k]
+        rated = [(r, c, _smoothed_at(q, r, c, cfg.q_sigma)) for r, c in pool]
+        peaks = [peak for peak in rated if peak[2] >= min_quality][:top_k]
     grasps = []
-    for r, c in peaks:
+    for r, c, quality in peaks:
         angle = wrap_angle(0.5 * math.atan2(_smoothed_at(sin2, r, c, cfg.angle_sigma),
                                             _smoothed_at(cos2, r, c, cfg.angle_sigma)))
         value = max(_smoothed_at(width, r, c, cfg.width_sigma), 0.0)
@@ -259,5 +269,5 @@ def decode_grasps(
             v -= chord.midpoint_px * math.sin(angle)
             width_px, width_m = chord.length_px, None
         grasps.append(PixelGrasp(u=u, v=v, angle=float(angle), width_px=width_px,
-                                 quality=float(np.clip(q_s[r, c], 0.0, 1.0)), width_m=width_m))
+                                 quality=float(np.clip(quality, 0.0, 1.0)), width_m=width_m))
     return grasps

@@ -28,7 +28,8 @@ def _rate(flags: list[bool]) -> float:
 
 
 PUSH_M = 0.01  # an object pushed this far by the descending gripper was hit before the jaws closed
-FAILURE_CAUSES = ("refused", "missed_centre", "collision", "slipped", "unknown")
+SQUEEZE_M = 0.005  # an object that moved this far while the jaws closed on nothing was squeezed out
+FAILURE_CAUSES = ("refused", "missed_centre", "collision", "squeezed_out", "closed_empty", "slipped", "unknown")
 
 
 def failure_cause(record: dict[str, Any]) -> str | None:
@@ -37,18 +38,25 @@ def failure_cause(record: dict[str, Any]) -> str | None:
     refused: no grasp was executed (every one returned was invalid or unreachable; `rejected` says why);
     missed_centre: the grasp centre was not on the object in the frame the planner saw; collision: the descending
     gripper pushed the object more than PUSH_M before it closed (a finger landed on it: opening too narrow or the
-    closing axis wrong for the shape); slipped: centred, not pushed, and still not held (squeezed out while closing
-    or lost while lifting). Records written before these fields existed read `unknown`.
+    closing axis wrong for the shape); squeezed_out: the jaws closed on nothing and the object moved more than
+    SQUEEZE_M while they closed (pressed out sideways: surfaces not parallel to the pads); closed_empty: the jaws
+    closed on nothing and the object did not move (the pads passed above, below or beside the part they aimed at);
+    slipped: the jaws held the object when they closed and lost it while lifting. Records written before these
+    fields existed read `unknown`.
     """
     if record["success"]:
         return None
     if not record["executed"]:
         return "refused"
-    if "centre_on_object" not in record or "pushed_before_close_m" not in record:
+    if any(key not in record for key in ("centre_on_object", "pushed_before_close_m", "touching_after_close")):
         return "unknown"
     if not record["centre_on_object"]:
         return "missed_centre"
-    return "collision" if record["pushed_before_close_m"] > PUSH_M else "slipped"
+    if record["pushed_before_close_m"] > PUSH_M:
+        return "collision"
+    if record["touching_after_close"]:
+        return "slipped"
+    return "squeezed_out" if record["moved_while_closing_m"] > SQUEEZE_M else "closed_empty"
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float] | None:

@@ -191,8 +191,11 @@ class TrialRunner:
         robot.reset_home(float(np.clip(g.robot.width_m + cfg.opening_margin_m, 0.0, robot.max_opening_m)))
         robot.move_to(pre, cfg.approach_s)
         robot.move_to(tcp, cfg.descend_s)
-        pushed = float(np.linalg.norm(np.subtract(self.physics.pose(body).position, start_pose.position)[:2]))
+        before_close = self.physics.pose(body).position
+        pushed = float(np.linalg.norm(np.subtract(before_close, start_pose.position)[:2]))
         robot.close(cfg.close_s)
+        gripped = any(robot.touching(body))
+        moved_while_closing = float(np.linalg.norm(np.subtract(self.physics.pose(body).position, before_close)[:2]))
         robot.move_to(Pose((tcp.position[0], tcp.position[1], tcp.position[2] + cfg.lift_m), tcp.orientation),
                       cfg.lift_s)
         robot.move_to(robot.home, cfg.home_s)
@@ -202,7 +205,8 @@ class TrialRunner:
         touching = list(robot.touching(body))
         success = opening > cfg.closed_opening_m
         return {"executed": True, "opening_m": opening, "lift_m": lift, "fingers_touching": touching,
-                "pushed_before_close_m": pushed,
+                "pushed_before_close_m": pushed, "touching_after_close": gripped,
+                "moved_while_closing_m": moved_while_closing,
                 "success": success, "strict_success": bool(lift >= cfg.strict_lift_m and all(touching)),
                 "robust": bool(success and g.quality > cfg.robust_quality)}
 

@@ -78,6 +78,32 @@ def make_split(samples: list[GraspSample], kind: str = "image", seed: int = 0,
     return Split(kind=kind, seed=seed, train=images(train), val=images(val), test=images(test))
 
 
+def extend_split(base: Split, samples: list[GraspSample], seed: int = 0, test_fraction: float = 0.2,
+                 val_fraction: float = 0.1) -> Split:
+    """An object-wise split of a grown dataset that keeps every object of `base` on its side.
+
+    A model trained on `base`'s training objects can then go on training on the larger set without its validation
+    or test objects leaking into training. Objects new to the dataset are split as `make_split` would.
+    """
+    if base.kind != "object":
+        raise ValueError(f"only object-wise splits can be extended, not {base.kind!r}")
+    side_of_image = {i: subset for subset in SUBSETS for i in base.ids(subset)}
+    missing = [i for i in side_of_image if i not in {s.image_id for s in samples}]
+    if missing:
+        raise ValueError(f"{len(missing)} images of the base split are not in the dataset, e.g. {missing[0]}")
+    side_of_object: dict[str, str] = {}
+    for sample in samples:
+        if sample.image_id in side_of_image:
+            side_of_object.setdefault(sample.object_id, side_of_image[sample.image_id])
+    grown = make_split([s for s in samples if s.object_id not in side_of_object], "object", seed, test_fraction,
+                       val_fraction)
+    ids = {subset: list(grown.ids(subset)) for subset in SUBSETS}
+    for sample in samples:
+        if sample.object_id in side_of_object:
+            ids[side_of_object[sample.object_id]].append(sample.image_id)
+    return Split(kind="object", seed=seed, **{subset: sorted(ids[subset]) for subset in SUBSETS})
+
+
 def _share(n: int, fraction: float) -> int:
     """Round a share of n, keeping at least one item on each side whenever n allows it."""
     if n < 2 or fraction <= 0:

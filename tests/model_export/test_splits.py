@@ -1,7 +1,9 @@
+from dataclasses import replace
+
 import pytest
 
 from model_export.datasets import load_dataset
-from model_export.datasets.splits import Split, make_split
+from model_export.datasets.splits import Split, extend_split, make_split
 
 
 @pytest.fixture
@@ -47,3 +49,25 @@ def test_selecting_images_missing_from_the_data_fails(samples):
     split = Split(kind="image", seed=0, train=["nope"], val=[], test=[])
     with pytest.raises(ValueError, match="nope"):
         split.select(samples, "train")
+
+
+def test_an_extended_split_keeps_old_objects_on_their_side_and_splits_the_new_ones(samples):
+    base_samples = samples[:15]
+    base = make_split(base_samples, "object", seed=0)
+    grown = samples[:15] + [replace(s, object_id=f"new{i % 10}") for i, s in enumerate(samples[15:])]
+    split = extend_split(base, grown, seed=1)
+    ids = split.train + split.val + split.test
+    assert sorted(ids) == sorted(s.image_id for s in grown) and len(set(ids)) == len(ids)
+    for subset in ("train", "val", "test"):
+        assert set(base.ids(subset)) <= set(split.ids(subset))
+    objects = {s.image_id: s.object_id for s in grown}
+    new_sides = [{objects[i] for i in split.ids(subset) if objects[i].startswith("new")}
+                 for subset in ("train", "val", "test")]
+    assert all(new_sides) and sum(len(side) for side in new_sides) == 10
+
+
+def test_extending_a_split_whose_images_are_gone_or_not_object_wise_fails(samples):
+    with pytest.raises(ValueError, match="not in the dataset"):
+        extend_split(Split(kind="object", seed=0, train=["nope"], val=[], test=[]), samples)
+    with pytest.raises(ValueError, match="object-wise"):
+        extend_split(make_split(samples, "image", seed=0), samples)

@@ -63,17 +63,21 @@ def test_wrap_angle_is_half_open_interval():
     assert (arr >= -math.pi / 2).all() and (arr < math.pi / 2).all()
 
 
-def test_values_at_peaks_equal_the_smoothed_maps():
+@pytest.mark.parametrize("cfg", [CFG, PostprocessConfig(select_sigma=8.0)], ids=["paper", "select_sigma"])
+def test_values_at_peaks_equal_the_smoothed_maps_up_to_the_border(cfg):
     rng = np.random.default_rng(1)
     q, cos2, sin2, width = (rng.random((64, 64)).astype(np.float32) for _ in range(4))
+    q[0, 1] = q[62, 63] = 5.0  # peaks on the border, where the smoothing reflects the map
     from service.postprocess import smooth_maps
 
-    q_s, angle, width_px = smooth_maps(q, cos2, sin2, width, CFG)
-    for g in decode_grasps(q, cos2, sin2, width, CFG, top_k=5):
+    q_s, angle, width_px = smooth_maps(q, cos2, sin2, width, cfg)
+    grasps = decode_grasps(q, cos2, sin2, width, cfg, top_k=8)
+    assert any(min(g.v, g.u) < 2 or max(g.v, g.u) > 61 for g in grasps)
+    for g in grasps:
         r, c = int(g.v), int(g.u)
-        if 6 <= r < 58 and 6 <= c < 58:  # away from the border, where blurs pad differently
-            assert g.angle == pytest.approx(float(angle[r, c]), abs=1e-4)
-            assert g.width_px == pytest.approx(float(width_px[r, c]), rel=1e-4)
+        assert g.angle == pytest.approx(float(angle[r, c]), abs=1e-4)
+        assert g.width_px == pytest.approx(float(width_px[r, c]), rel=1e-4)
+        assert g.quality == pytest.approx(min(float(q_s[r, c]), 1.0), abs=1e-5)
 
 
 def test_a_wide_selection_smoothing_prefers_a_broad_region_of_good_grasps_to_a_lone_spike():

@@ -3,7 +3,8 @@ import pytest
 
 from sim_harness.report import failure_cause, summarise, wilson_interval
 
-BASE = {"success": False, "executed": True, "centre_on_object": True, "pushed_before_close_m": 0.0}
+BASE = {"success": False, "executed": True, "centre_on_object": True, "pushed_before_close_m": 0.0,
+        "touching_after_close": True, "moved_while_closing_m": 0.0}
 
 
 @pytest.mark.parametrize("change,cause", [
@@ -11,6 +12,8 @@ BASE = {"success": False, "executed": True, "centre_on_object": True, "pushed_be
     ({"executed": False}, "refused"),
     ({"centre_on_object": False}, "missed_centre"),
     ({"pushed_before_close_m": 0.03}, "collision"),
+    ({"touching_after_close": False, "moved_while_closing_m": 0.02}, "squeezed_out"),
+    ({"touching_after_close": False, "moved_while_closing_m": 0.001}, "closed_empty"),
     ({}, "slipped"),
 ])
 def test_each_failure_has_one_cause_read_from_its_record(change, cause):
@@ -19,6 +22,8 @@ def test_each_failure_has_one_cause_read_from_its_record(change, cause):
 
 def test_records_from_before_the_cause_fields_read_unknown():
     assert failure_cause({"success": False, "executed": True}) == "unknown"
+    assert failure_cause({"success": False, "executed": True, "centre_on_object": True,
+                          "pushed_before_close_m": 0.0}) == "unknown"
 
 
 def test_wilson_interval_brackets_the_rate_and_stays_inside_0_100():
@@ -32,7 +37,9 @@ def test_the_summary_counts_failures_by_cause():
     record = {"mode": "rgbd", "robot": "panda", "height_m": 0.45, "model": {"name": "m"}, "strict_success": False,
               "robust": False, "predictions": 1, "planning_ms": 50.0, "round_trip_ms": 60.0, "seconds": 1.0}
     records = [{**record, **BASE, **change} for change in
-               ({"success": True}, {"centre_on_object": False}, {"pushed_before_close_m": 0.05}, {})]
+               ({"success": True}, {"centre_on_object": False}, {"pushed_before_close_m": 0.05}, {},
+                {"touching_after_close": False})]
     overall = summarise(records)["runs"][0]["overall"]
-    assert overall["failures"] == {"refused": 0, "missed_centre": 1, "collision": 1, "slipped": 1, "unknown": 0}
-    assert overall["success_ci95"] == pytest.approx(wilson_interval(1, 4))
+    assert overall["failures"] == {"refused": 0, "missed_centre": 1, "collision": 1, "squeezed_out": 0,
+                                   "closed_empty": 1, "slipped": 1, "unknown": 0}
+    assert overall["success_ci95"] == pytest.approx(wilson_interval(1, 5))
