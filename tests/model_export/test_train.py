@@ -130,3 +130,18 @@ def test_training_windows_are_cut_from_the_prepared_input_and_mostly_hold_a_posi
         assert any(matches)  # a window of the very input the whole-image dataset gives
         held += bool((y[0] > 0.5).any())
     assert held >= 3
+
+
+def test_training_on_grown_data_extends_the_earlier_split(tmp_path, writers):
+    from model_export.datasets.splits import Split, make_split
+
+    data = tmp_path / "data"
+    writers.write_cornell(data, 9, meta=True)
+    base = make_split(load_dataset(data), "object", seed=0)
+    base.save(tmp_path / "base.json")
+    writers.write_cornell(data, 15, meta=True)  # the same 9 images and 6 more
+    train(TrainConfig(data=str(data), mode="depth", out=str(tmp_path / "run"), batch_size=2, input_size=32,
+                      max_steps=1, extend_split=str(tmp_path / "base.json")))
+    split = Split.load(tmp_path / "run" / "split.json")
+    assert len(split.train + split.val + split.test) == 15
+    assert all(set(base.ids(s)) <= set(split.ids(s)) for s in ("train", "val", "test"))
