@@ -50,8 +50,11 @@ def held_out_accuracy(manifest: Manifest) -> float:
 
 
 def closed_loop_success(manifest: Manifest) -> float:
-    """Success over every closed-loop trial the manifest records (`evaluation.closed_loop`); -1 if none."""
-    record = (manifest.evaluation or {}).get("closed_loop") or {}
+    """Success over every closed-loop trial the manifest records (`evaluation.closed_loop`); a variant without trials
+    of its own takes its source's, so a mode ranks the same whether its int8 variant or its source serves; -1 if
+    none."""
+    evaluation = manifest.evaluation or {}
+    record = evaluation.get("closed_loop") or (evaluation.get("source_evaluation") or {}).get("closed_loop") or {}
     value = record.get("success_rate")
     return float(value) if isinstance(value, int | float) else -1.0
 

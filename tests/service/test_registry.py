@@ -50,3 +50,21 @@ def test_the_default_is_the_best_closed_loop_model_where_trials_are_recorded(tmp
         _set_evaluation(tmp_path, mode, accuracy, success)
     registry = Registry.load(tmp_path, Settings(model_dir=tmp_path))
     assert registry.default_for(True).manifest.name == default
+
+
+def test_a_variant_without_trials_ranks_by_its_sources_closed_loop_figures(tmp_path):
+    from service.manifest import Manifest
+    from service.registry import closed_loop_success
+
+    build_model(tmp_path, "v", "depth")
+    path = tmp_path / "v.json"
+    source_loop = {"success_rate": 91.0, "trials": 400, "objects": "test"}
+
+    def with_evaluation(evaluation: dict) -> Manifest:
+        path.write_text(json.dumps({**json.loads(path.read_text()), "evaluation": evaluation}))
+        return Manifest.load(path)
+
+    assert closed_loop_success(with_evaluation({"source_evaluation": {"closed_loop": source_loop}})) == 91.0
+    assert closed_loop_success(with_evaluation({"closed_loop": {"success_rate": 87.0},
+                                                "source_evaluation": {"closed_loop": source_loop}})) == 87.0
+    assert closed_loop_success(with_evaluation({})) == -1.0
