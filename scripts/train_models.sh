@@ -81,9 +81,9 @@ for mode in rgbd depth grey_depth; do
   "$PY" -m sim_harness verify --serve service/models --data "$OBJECT_TEST" --images 1000 --mode "$mode" \
     --out "runs/ugnet_$mode/verify"
 done
-# The int8 variants, calibrated on training frames, with their accuracy cost on the
-# unseen-object test set and their load-time reference check; the service serves one in place of its source only
-# where it is >= 1.5x as fast on the CPU it runs on at <= 1 point of top-1.
+# The int8 variants, calibrated on training frames, with their accuracy cost on the unseen-object test set and their
+# load-time reference check; the service serves one in place of its source only where it is >= 1.5x as fast on the
+# CPU it runs on at <= 1 point of top-1.
 for mode in rgbd depth grey_depth; do
   "$PY" -m model_export quantize --onnx "service/models/ugnet_$mode.onnx" --data "$DATA" --eval-data "$OBJECT_TEST" \
     --variants int8

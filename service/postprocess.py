@@ -251,13 +251,13 @@ def decode_grasps(
                           cfg.nms_radius_px)
         rated = [(r, c, _smoothed_at(q, r, c, cfg.q_sigma)) for r, c in pool]
         peaks = [peak for peak in rated if peak[2] >= min_quality][:top_k]
+    unit = width_unit(cfg, px_per_m)
     grasps = []
     for r, c, quality in peaks:
         angle = wrap_angle(0.5 * math.atan2(_smoothed_at(sin2, r, c, cfg.angle_sigma),
                                             _smoothed_at(cos2, r, c, cfg.angle_sigma)))
         value = max(_smoothed_at(width, r, c, cfg.width_sigma), 0.0)
         width_m = None if cfg.width_max_m is None else value * cfg.width_max_m
-        unit = width_unit(cfg, px_per_m)
         u, v, width_px = float(c), float(r), value * unit
         chord = None
         if cfg.measure_width and cfg.width_max_m is not None:

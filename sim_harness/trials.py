@@ -12,8 +12,9 @@ of different modes meet the same scenes, and an interrupted run resumes where it
 as the dataset's labeller tested them (same depth into the object, same table clearance). Output: trials.jsonl
 (one line per trial, enough to replay it), summary.json, table_i.md (Table I beside the paper's) and
 table_i.png, written by `report.py`. Each record also carries what a failure's cause is read from: whether the
-grasp centre lay on the object in the frame the planner saw (its segmentation), and how far the object was pushed
-while the gripper descended, before it closed.
+grasp centre lay on the object in the frame the planner saw (its segmentation), how far the object was pushed
+while the gripper descended, before it closed, whether the pads touched it right after closing, and how far it moved
+while they closed.
 """
 from __future__ import annotations
 

@@ -88,7 +88,8 @@ def extend_split(base: Split, samples: list[GraspSample], seed: int = 0, test_fr
     if base.kind != "object":
         raise ValueError(f"only object-wise splits can be extended, not {base.kind!r}")
     side_of_image = {i: subset for subset in SUBSETS for i in base.ids(subset)}
-    missing = [i for i in side_of_image if i not in {s.image_id for s in samples}]
+    present = {s.image_id for s in samples}
+    missing = [i for i in side_of_image if i not in present]
     if missing:
         raise ValueError(f"{len(missing)} images of the base split are not in the dataset, e.g. {missing[0]}")
     side_of_object: dict[str, str] = {}
