@@ -215,7 +215,9 @@ def add_routes(app: FastAPI, settings: Settings, metrics: Metrics) -> None:
                 {
                     "name": m.name, "mode": m.manifest.mode, "version": m.manifest.version, "sha256": m.manifest.sha256,
                     "channels": m.manifest.channels, "input_size": m.manifest.input_size, "arch": m.manifest.arch,
-                    "parameters": m.manifest.parameters, "provider": m.provider, "speedup_vs_source": m.speedup,
+                    "parameters": m.manifest.parameters, "provider": m.provider,
+                    "speedup_vs_source": m.speed.loaded if m.speed else None,
+                    "lone_speedup_vs_source": m.speed.lone if m.speed else None,
                     "default_for": [k for k, d in defaults.items() if d is m],
                     "manifest": m.manifest.to_dict(),
                 }

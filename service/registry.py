@@ -71,7 +71,7 @@ class LoadedModel:
     sessions: dict[int, ort.InferenceSession]  # by intra-op threads: all cores, and 1 for concurrent requests
     onnx_path: Path
     cores: Cores
-    speedup: float | None = None  # a variant's speed over its source's on this CPU, timed at start-up
+    speed: variants.Speed | None = None  # a variant's speed over its source's on this CPU, timed at start-up
 
     @property
     def name(self) -> str:
@@ -80,7 +80,7 @@ class LoadedModel:
     @property
     def preferred(self) -> bool:
         """A variant that serves its mode in place of its source here (see `service.variants`)."""
-        return self.speedup is not None and self.speedup >= variants.MIN_SPEEDUP
+        return self.speed is not None and self.speed.earns_mode
 
     @property
     def session(self) -> ort.InferenceSession:
@@ -223,9 +223,10 @@ class Registry:
             source = self.models.get(model.manifest.training.get("source_model", ""))
             if source is None or not variants.eligible(model.manifest):
                 continue
-            model.speedup = variants.speedup(source.session, model.session, model.manifest, runs)
-            log.info("%s: %.2fx the speed of %s on this CPU, top-1 cost %.2f points: %s", model.name, model.speedup,
-                     source.name, variants.cost_points(model.manifest),
+            model.speed = variants.speed(source.sessions, model.sessions, model.manifest, runs)
+            log.info("%s: %.2fx the throughput of %s on this CPU with every core busy, %.2fx for a lone request, "
+                     "top-1 cost %.2f points: %s", model.name, model.speed.loaded, source.name, model.speed.lone,
+                     variants.cost_points(model.manifest),
                      f"serves mode {model.manifest.mode}" if model.preferred else f"{source.name} serves")
 
     @property

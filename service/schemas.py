@@ -257,8 +257,11 @@ class ModelInfo(BaseModel):
     parameters: int
     provider: str = Field(description="onnxruntime execution provider in use: CPUExecutionProvider or CUDA...")
     speedup_vs_source: float | None = Field(
-        None, description="a variant's speed over its float32 source on this CPU, timed at start-up (>= 1.5: it "
-        "serves its mode)"
+        None, description="a variant's throughput over its float32 source's on this CPU with every core busy, timed "
+        "at start-up (>= 1.5, and lone_speedup_vs_source >= 1: it serves its mode)"
+    )
+    lone_speedup_vs_source: float | None = Field(
+        None, description="the same for one request alone on all cores"
     )
     default_for: list[str] = Field(description="channel sets for which this model is the default")
     manifest: dict = Field(description="the full manifest: preprocessing, training data, measured accuracy")

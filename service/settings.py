@@ -39,8 +39,9 @@ class Settings(BaseSettings):
     )
     warmup_runs: int = Field(2, ge=0, description="session.run calls per model before /readyz turns true")
     variant_timing_runs: int = Field(
-        5, ge=0, description="timed runs of each variant (int8) and its source at start-up: a variant at least 1.5x "
-        "as fast on this CPU, at <= 1 point of top-1, serves its mode; 0: sources always serve"
+        5, ge=0, description="timed rounds of each variant (int8) and its source at start-up: a variant with at "
+        "least 1.5x the throughput on this CPU with every core busy, no slower alone, at <= 1 point of top-1, serves "
+        "its mode; 0: sources always serve"
     )
     max_in_flight: int = Field(
         4, ge=1, description="requests processed at once on inference routes; two per core lets decoding overlap "

@@ -1,8 +1,12 @@
 """Whether a variant (int8, fp16) serves its mode in place of its float32 source, decided on the CPU it runs on.
 
-A variant earns that only where it is clearly faster at a negligible accuracy cost: at least MIN_SPEEDUP times as
-fast as its source here, timed at start-up, at no more than MAX_COST_POINTS of top-1 as its manifest records. int8
-speed depends on the CPU's instructions (VNNI, AMX), so the same files may serve int8 on one machine and float32 on
+A variant earns that only where it is clearly faster at a negligible accuracy cost: at least MIN_SPEEDUP times the
+throughput of its source here with every core busy, timed at start-up, never slower for a lone request, and at no
+more than MAX_COST_POINTS of top-1 as its manifest records. Throughput is what a faster model buys a replica (how
+many robots it serves before queueing), and it is measured the way the service runs under load: one single-thread
+inference per core at once. A lone request runs on all cores, where int8's float islands (the up-convolutions)
+parallelise less well, so its gain there is smaller; it is timed too, so that no request gets slower. int8 speed
+depends on the CPU's instructions (VNNI, AMX), so the same files may serve int8 on one machine and float32 on
 another; accuracy is the same on both, which the variant's load-time check (`service.selfcheck`) makes sure of.
 """
 
@@ -10,6 +14,8 @@ from __future__ import annotations
 
 import statistics
 import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 
 import numpy as np
 import onnxruntime as ort
@@ -32,14 +38,43 @@ def eligible(manifest: Manifest) -> bool:
     return manifest.training.get("variant") is not None and cost is not None and cost <= MAX_COST_POINTS
 
 
-def speedup(source: ort.InferenceSession, variant: ort.InferenceSession, manifest: Manifest, runs: int) -> float:
-    """Median source time over median variant time, runs alternated so that a busy moment slows both alike."""
+@dataclass(frozen=True)
+class Speed:
+    """A variant's speed over its source's on this CPU: `loaded` with every core running its own single-thread
+    inference, `lone` for one inference on all cores."""
+
+    loaded: float
+    lone: float
+
+    @property
+    def earns_mode(self) -> bool:
+        return self.loaded >= MIN_SPEEDUP and self.lone >= 1.0
+
+
+def _median_ratio(times: dict[str, list[float]]) -> float:
+    return statistics.median(times["source"]) / statistics.median(times["variant"])
+
+
+def speed(source: dict[int, ort.InferenceSession], variant: dict[int, ort.InferenceSession], manifest: Manifest,
+          runs: int) -> Speed:
+    """Median source time over median variant time at both operating points, runs alternated so that a busy moment
+    slows both alike. Sessions are keyed by intra-op threads, as the registry holds them: the widest serves a lone
+    request, the single-thread one runs once per core at once (only the lone figure exists on one core)."""
     shape = (1, manifest.n_channels, manifest.input_size, manifest.input_size)
     feed = {manifest.input_name: np.zeros(shape, np.float32)}
-    times: dict[str, list[float]] = {"source": [], "variant": []}
-    for _ in range(runs):
-        for key, session in (("source", source), ("variant", variant)):
-            t0 = time.perf_counter()
-            session.run(manifest.output_names, feed)
-            times[key].append(time.perf_counter() - t0)
-    return statistics.median(times["source"]) / statistics.median(times["variant"])
+    names = manifest.output_names
+    cores = max(source)
+    lone: dict[str, list[float]] = {"source": [], "variant": []}
+    loaded: dict[str, list[float]] = {"source": [], "variant": []}
+    with ThreadPoolExecutor(cores) as pool:
+        for _ in range(runs):
+            for key, sessions in (("source", source), ("variant", variant)):
+                t0 = time.perf_counter()
+                sessions[cores].run(names, feed)
+                lone[key].append(time.perf_counter() - t0)
+                if cores > 1:
+                    t0 = time.perf_counter()
+                    list(pool.map(lambda _, s=sessions[1]: s.run(names, feed), range(cores)))
+                    loaded[key].append(time.perf_counter() - t0)
+    alone = _median_ratio(lone)
+    return Speed(loaded=_median_ratio(loaded) if cores > 1 else alone, lone=alone)
