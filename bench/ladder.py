@@ -1,7 +1,8 @@
 """`ladder`: the same frames up the stack, rung by rung, at concurrency 1, 2, 4 and 8.
 
 Rungs: raw `session.run` on prepared inputs (the service's session options, and a 1-thread session whose
-concurrent callers may use the cores better), int8 and fp16 raw, torch eager of the same network, the in-process
+concurrent callers may use the cores better), int8 raw (both kinds: the service times a variant at both operating
+points, see `service.variants`), fp16 raw, torch eager of the same network, the in-process
 pipeline (raw body bytes -> response dict, on the service's worker pool), and HTTP multipart and HTTP JSON
 against `python -m service` in a subprocess (and, at concurrency 1, multipart with raw 16UC1 / rgb8 images
 instead of PNG: what decoding costs). The server gives a lone request every core and concurrent requests one core
@@ -43,6 +44,7 @@ GOALS = {
     "http_multipart_rps_c4_over_best_raw_rps": (">=", 0.9),
     "ort_speedup_over_torch_eager": (">=", 1.5),
     "int8_speedup_over_fp32": (">=", 1.5),
+    "int8_loaded_speedup_over_fp32": (">=", 1.5),
 }
 
 
@@ -150,12 +152,16 @@ def ratios(levels: list[dict]) -> dict:
     def p50(rung: str) -> float:
         return at[(rung, 1)]["p50_ms"]
 
-    best_raw = max((lv for lv in levels if lv["rung"].startswith("raw_fp32")), key=lambda lv: lv["requests_per_s"])
+    def best(prefix: str) -> dict:
+        return max((lv for lv in levels if lv["rung"].startswith(prefix)), key=lambda lv: lv["requests_per_s"])
+
+    best_raw = best("raw_fp32")
     figures = {
         "http_multipart_p50_over_raw_p50": p50("http_multipart") / p50("raw_fp32"),
         "http_json_p50_over_raw_p50": p50("http_json") / p50("raw_fp32"),
         "ort_speedup_over_torch_eager": p50("torch_eager") / p50("raw_fp32"),
         "int8_speedup_over_fp32": p50("raw_fp32") / p50("raw_int8"),
+        "int8_loaded_speedup_over_fp32": best("raw_int8")["requests_per_s"] / best_raw["requests_per_s"],
         "fp16_speedup_over_fp32": p50("raw_fp32") / p50("raw_fp16"),
         "http_multipart_raw_images_p50_over_raw_p50": p50("http_multipart_raw") / p50("raw_fp32"),
         "pipeline_p50_over_raw_p50": p50("pipeline") / p50("raw_fp32"),
@@ -213,6 +219,7 @@ def run(ctx: BenchContext) -> dict:
             Rung("raw_fp32", session_call(model, inputs, session_options(settings)), concurrencies),
             Rung("raw_fp32_1thread", session_call(model, inputs, session_options(one_thread)), concurrencies),
             Rung("raw_int8", session_call(int8, inputs, session_options(settings)), concurrencies),
+            Rung("raw_int8_1thread", session_call(int8, inputs, session_options(one_thread)), concurrencies),
             Rung("raw_fp16", session_call(fp16, inputs, session_options(settings)), (1,)),
             Rung("torch_eager", torch_call(model, inputs, ctx.threads), (1,)),
             Rung("pipeline", pipe, concurrencies),

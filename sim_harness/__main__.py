@@ -9,9 +9,11 @@ import argparse
 import sys
 from types import ModuleType
 
-from sim_harness import dataset, trials, verify, widths
+from sim_harness import dataset, replay, trials, verify, widths
 
-COMMANDS: dict[str, ModuleType] = {"dataset": dataset, "trials": trials, "verify": verify, "widths": widths}
+COMMANDS: dict[str, ModuleType] = {
+    "dataset": dataset, "trials": trials, "replay": replay, "verify": verify, "widths": widths,
+}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -91,6 +91,11 @@ def _pose_dict(pose: Pose) -> dict[str, list[float]]:
     return {"position": list(pose.position), "orientation": list(pose.orientation)}
 
 
+def table_z_in_base(robot: Robot) -> float:
+    """Height of the table top (world z = 0) in the robot's base frame."""
+    return float((np.linalg.inv(robot.base.matrix()) @ np.array([0.0, 0.0, 0.0, 1.0]))[2])
+
+
 def grasp_tcp(g: Grasp, table_z: float, cfg: TrialConfig) -> tuple[Pose, Pose]:
     """(pre-grasp, grasp) TCP poses in the base frame for a service grasp: into the object, above the table."""
     approach = np.asarray(g.robot.approach, float)
@@ -101,9 +106,10 @@ def grasp_tcp(g: Grasp, table_z: float, cfg: TrialConfig) -> tuple[Pose, Pose]:
 
 
 class TrialRunner:
-    """Runs trials in one simulator, sending every frame to the planner at `client`."""
+    """Runs trials in one simulator, sending every frame to the planner at `client` (None to replay recorded
+    grasps only, see `sim_harness.replay`)."""
 
-    def __init__(self, client: GraspClient, specs: list[ObjectSpec], cfg: TrialConfig,
+    def __init__(self, client: GraspClient | None, specs: list[ObjectSpec], cfg: TrialConfig,
                  oracle: OracleService | None = None, snapshot_dir: Path | None = None, gui: bool = False):
         self.client = client
         self.specs = specs
@@ -150,18 +156,21 @@ class TrialRunner:
             return "unreachable"
         return None
 
+    def scene(self, index: int, rng: np.random.Generator) -> tuple[ObjectSpec, Any]:
+        """The trial's object, dropped and settled in a fresh world: the same for the same index and rng state."""
+        spec = self.specs[self._order[index % len(self.specs)]]
+        return spec, build_scene(self.physics, self.loader, [spec], rng, self.textures).objects[0]
+
     def run(self, height_m: float, index: int) -> dict[str, Any]:
         """One trial; returns its record (everything needed to replay and judge it)."""
         cfg, physics = self.cfg, self.physics
         started = time.perf_counter()
         seed = [cfg.seed, round(height_m * 1000), index]
         rng = np.random.default_rng(seed)
-        spec = self.specs[self._order[index % len(self.specs)]]
-        scene = build_scene(physics, self.loader, [spec], rng, self.textures)
-        obj = scene.objects[0]
+        spec, obj = self.scene(index, rng)
         robot = make_robot(cfg.robot, physics)
         start_pose = physics.pose(obj.body)
-        table_z = float((np.linalg.inv(robot.base.matrix()) @ np.array([0.0, 0.0, 0.0, 1.0]))[2])
+        table_z = table_z_in_base(robot)
         T_world_camera = look_at_pose(np.zeros(3), height_m)
         result, accepted, rejected = self._predict(robot, obj.body, T_world_camera, table_z, rng)
         record: dict[str, Any] = {
@@ -182,11 +191,12 @@ class TrialRunner:
             record["centre_on_object"] = centre_on_object(frame.segmentation, g.pixel.u, g.pixel.v, obj.body)
             if self.snapshot_dir is not None:
                 save_png(str(self.snapshot_dir / f"{record['trial']}.png"), draw_grasps(frame.rgb, [g]))
-            record.update(self._execute(robot, obj.body, g, table_z, start_pose))
+            record.update(self.execute(robot, obj.body, g, table_z, start_pose))
         record["seconds"] = time.perf_counter() - started
         return record
 
-    def _execute(self, robot: Robot, body: int, g: Grasp, table_z: float, start_pose: Pose) -> dict[str, Any]:
+    def execute(self, robot: Robot, body: int, g: Grasp, table_z: float, start_pose: Pose) -> dict[str, Any]:
+        """Algorithm 1's open-loop grasp: approach, descend, close, lift, return home; its outcome fields."""
         cfg = self.cfg
         pre, tcp = grasp_tcp(g, table_z, cfg)
         robot.reset_home(float(np.clip(g.robot.width_m + cfg.opening_margin_m, 0.0, robot.max_opening_m)))

@@ -30,14 +30,16 @@ def test_stages_splits_the_request_and_profiles_the_event_loop(model_dir: Path, 
 def test_ladder_measures_every_rung_and_the_goal_ratios(model_dir: Path, tmp_path: Path) -> None:
     result = run_bench("ladder", model_dir, tmp_path, "--concurrency", "1", "4")
     rungs = {(lv["rung"], lv["concurrency"]) for lv in result["levels"]}
-    for rung in ("raw_fp32", "raw_fp32_1thread", "raw_int8", "pipeline", "http_multipart", "http_json"):
+    for rung in ("raw_fp32", "raw_fp32_1thread", "raw_int8", "raw_int8_1thread", "pipeline", "http_multipart",
+                 "http_json"):
         assert (rung, 1) in rungs and (rung, 4) in rungs
     assert {("torch_eager", 1), ("raw_fp16", 1), ("http_multipart_raw", 1)} <= rungs
     http = next(lv for lv in result["levels"] if lv["rung"] == "http_multipart" and lv["concurrency"] == 4)
     assert http["statuses"] == {"200": http["n"]} and http["server_peak_rss_mb"] > 0
     assert set(result["ratios"]) >= {"http_multipart_p50_over_raw_p50", "http_json_p50_over_raw_p50",
                                      "http_multipart_rps_c4_over_best_raw_rps", "ort_speedup_over_torch_eager",
-                                     "int8_speedup_over_fp32", "fp16_speedup_over_fp32"}
+                                     "int8_speedup_over_fp32", "int8_loaded_speedup_over_fp32",
+                                     "fp16_speedup_over_fp32"}
     assert (tmp_path / "ladder.png").stat().st_size > 0
 
 

@@ -12,6 +12,7 @@ from client import GraspClient
 from sim_harness.objects import ObjectSpec
 from sim_harness.oracle import OracleGrasp, OracleService, grasp_response
 from sim_harness.physics import Part
+from sim_harness.replay import replay_trials, tally
 from sim_harness.report import write_report
 from sim_harness.trials import TrialConfig, run_trials
 
@@ -123,3 +124,16 @@ def test_oracle_response_follows_the_pixel_and_yaw_conventions():
     assert g["camera"]["z"] == pytest.approx(0.40)
     closing = Rotation.from_quat(g["robot"]["quaternion"]).as_matrix()[:, 0]
     assert closing == pytest.approx([math.cos(0.3), math.sin(0.3), 0.0], abs=1e-9)
+
+
+def test_a_replay_with_the_same_robot_repeats_every_outcome_and_another_robot_replays_the_same_scenes(tmp_path):
+    records = oracle_run(tmp_path, "panda", 2, heights=(0.45,), seed=3)
+    cfg = TrialConfig(heights_m=(0.45,), trials_per_height=2, robot="panda", seed=3)
+    same = replay_trials(records, SIMPLE_SHAPES, cfg, "panda")
+    assert [r["replay_success"] for r in same] == [r["success"] for r in records if r["executed"]]
+    assert tally(same)["original_only"] == tally(same)["replay_only"] == 0
+    other = replay_trials(records, SIMPLE_SHAPES, cfg, "floating")
+    assert [r["object"] for r in other] == [r["object"] for r in same]
+    assert all(r["replay_robot"] == "floating" for r in other)
+    with pytest.raises(ValueError, match="object set"):
+        replay_trials(records, SIMPLE_SHAPES[::-1], cfg, "panda")
