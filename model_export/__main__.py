@@ -43,9 +43,11 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     from model_export.checkpoint import configs_from_checkpoint, load_checkpoint, model_from_checkpoint
     from model_export.datasets import load_dataset
     from model_export.datasets.splits import Split
-    from model_export.evaluate import evaluate, onnx_predictor, torch_predictor, write_report
+    from model_export.evaluate import evaluate, onnx_predictor, record_evaluation, torch_predictor, write_report
     from service.manifest import Manifest
 
+    if args.record and not args.onnx:
+        raise SystemExit("--record writes into an ONNX model's manifest: give --onnx")
     torch.set_num_threads(args.threads)
     if args.checkpoint:
         model_path = Path(args.checkpoint)
@@ -66,6 +68,9 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
               **evaluate(predict, samples, mode, pre, post, args.batch_size)}
     out = Path(args.out) if args.out else model_path.with_name(f"{model_path.stem}_eval_{report['subset']}.json")
     write_report(report, out)
+    if args.record:
+        record_evaluation(model_path.with_suffix(".json"), args.record, report)
+        print(f"recorded as evaluation.{args.record} in {model_path.with_suffix('.json')}")
     print(f"{report['images']} images ({report['subset']}): top-1 {report['top1_accuracy']:.3f}, "
           f"top-5 {report['top5_accuracy']:.3f}  ({report['metric']})")
     print(f"wrote {out}")
@@ -160,6 +165,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="report path (default: beside the model, MODEL_eval_SUBSET.json)")
     p.add_argument("--batch-size", type=int, default=4)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--record", choices=["object_wise", "image_wise"],
+                   help="with --onnx: also write the report into the model's manifest under this key (object_wise: "
+                        "unseen objects, the figure the service ranks its defaults by after closed-loop success)")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("export", help="export a checkpoint to ONNX plus its manifest",

@@ -114,3 +114,21 @@ def onnx_predictor(path: str | Path, threads: int = 2) -> Predictor:
 def write_report(report: dict, path: str | Path) -> None:
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     Path(path).write_text(json.dumps(report, indent=1) + "\n")
+
+
+def manifest_figures(report: dict) -> dict:
+    """An `evaluate` report as a manifest keeps it: the figures, without the per-image records."""
+    return {k: v for k, v in report.items() if k != "per_image"}
+
+
+def record_evaluation(manifest_path: str | Path, key: str, report: dict) -> None:
+    """Write `report` into a manifest's evaluation under `key`, in place of the single flat report an export with
+    one `--evaluation` file leaves there (a new measurement replaces it); keyed reports and closed-loop figures stay."""
+    path = Path(manifest_path)
+    manifest = json.loads(path.read_text())
+    evaluation = manifest.get("evaluation") or {}
+    if "top1_accuracy" in evaluation:
+        evaluation = {k: v for k, v in evaluation.items() if isinstance(v, dict)}
+    evaluation[key] = manifest_figures(report)
+    manifest["evaluation"] = evaluation
+    path.write_text(json.dumps(manifest, indent=2) + "\n")

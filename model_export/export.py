@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from model_export.checkpoint import configs_from_checkpoint, load_checkpoint, model_from_checkpoint, save_weights
-from model_export.evaluate import onnx_predictor
+from model_export.evaluate import manifest_figures, onnx_predictor
 from model_export.network import count_parameters
 from service.manifest import INPUT_NAME, MODES, OUTPUT_NAMES, Manifest, sha256_file
 
@@ -57,7 +57,7 @@ def evaluation_summary(state: dict[str, Any], report_paths: list[str | Path] | N
     checkpoint's validation figures."""
     if report_paths:
         reports = {Path(p).stem: json.loads(Path(p).read_text()) for p in report_paths}
-        trimmed = {stem: {k: v for k, v in r.items() if k != "per_image"} for stem, r in reports.items()}
+        trimmed = {stem: manifest_figures(r) for stem, r in reports.items()}
         return next(iter(trimmed.values())) if len(trimmed) == 1 else trimmed
     best = state.get("best") or {}
     return {"subset": "val", "images": len(state["split"]["val"]), "top1_accuracy": best.get("val_top1"),

@@ -31,9 +31,10 @@ PREFERENCE = {True: ("rgbd", "grey_depth", "depth"), False: ("depth",)}
 
 
 def recorded_top1(evaluation: dict) -> float:
-    """Top-1 on unseen objects as recorded (image-wise if that is all there is); -1 if neither."""
-    for split in ("object_wise", "image_wise"):
-        value = (evaluation.get(split) or {}).get("top1_accuracy")
+    """Top-1 on unseen objects as recorded (image-wise if that is all there is; a manifest exported with a single
+    report holds it at the top level); -1 if none."""
+    for report in (evaluation.get("object_wise"), evaluation.get("image_wise"), evaluation):
+        value = (report or {}).get("top1_accuracy")
         if isinstance(value, int | float):
             return float(value)
     return -1.0
@@ -41,12 +42,16 @@ def recorded_top1(evaluation: dict) -> float:
 
 def held_out_accuracy(manifest: Manifest) -> float:
     """The manifest's held-out top-1; a variant's is its source's less the cost it measured (-1: unknown), never
-    more than its source's: a variant that measured better did so by chance."""
+    more than its source's: a variant that measured better did so by chance. The source's figure is the one measured
+    beside the variant's (same images) where the variant's manifest records it."""
     evaluation = manifest.evaluation or {}
     if "source_evaluation" not in evaluation:
         return recorded_top1(evaluation)
-    source, cost = recorded_top1(evaluation["source_evaluation"] or {}), variants.cost_points(manifest)
-    return source - max(cost, 0.0) / 100 if source >= 0 and cost is not None else -1.0
+    source = evaluation.get("source_top1_accuracy")
+    if not isinstance(source, int | float):
+        source = recorded_top1(evaluation["source_evaluation"] or {})
+    cost = variants.cost_points(manifest)
+    return float(source) - max(cost, 0.0) / 100 if source >= 0 and cost is not None else -1.0
 
 
 def closed_loop_success(manifest: Manifest) -> float:

@@ -86,3 +86,19 @@ def test_evaluating_the_onnx_file_matches_evaluating_the_checkpoint(exported, tm
     assert reports[0]["subset"] == "all" and reports[0]["images"] == 10
     torch_grasps, onnx_grasps = ([list(r["grasp"].values()) for r in report["per_image"]] for report in reports)
     assert np.allclose(torch_grasps, onnx_grasps, atol=1e-3)
+
+
+def test_evaluate_records_its_report_in_the_manifest_in_place_of_a_flat_one(exported, tmp_path):
+    data, _, out = exported
+    model = tmp_path / "m.onnx"
+    model.write_bytes(out.read_bytes())
+    manifest = json.loads(out.with_suffix(".json").read_text())
+    manifest["evaluation"] = {"images": 400, "top1_accuracy": 0.93, "closed_loop": {"success_rate": 90.0}}
+    (tmp_path / "m.json").write_text(json.dumps(manifest))
+    main(["evaluate", "--onnx", str(model), "--data", str(data), "--out", str(tmp_path / "r.json"),
+          "--record", "object_wise"])
+    evaluation = Manifest.load(tmp_path / "m.json").evaluation
+    assert set(evaluation) == {"object_wise", "closed_loop"}  # the old flat figures replaced, the loop's kept
+    assert evaluation["object_wise"]["images"] == 10 and "per_image" not in evaluation["object_wise"]
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--checkpoint", str(tmp_path / "none.pt"), "--data", str(data), "--record", "object_wise"])

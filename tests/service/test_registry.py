@@ -68,3 +68,22 @@ def test_a_variant_without_trials_ranks_by_its_sources_closed_loop_figures(tmp_p
     assert closed_loop_success(with_evaluation({"closed_loop": {"success_rate": 87.0},
                                                 "source_evaluation": {"closed_loop": source_loop}})) == 87.0
     assert closed_loop_success(with_evaluation({})) == -1.0
+
+
+def test_offline_accuracy_is_read_from_a_flat_report_and_a_variant_uses_the_figures_measured_beside_it(tmp_path):
+    from service.manifest import Manifest
+    from service.registry import held_out_accuracy
+
+    build_model(tmp_path, "m", "depth")
+    path = tmp_path / "m.json"
+
+    def accuracy(evaluation: dict) -> float:
+        path.write_text(json.dumps({**json.loads(path.read_text()), "evaluation": evaluation}))
+        return held_out_accuracy(Manifest.load(path))
+
+    flat = {"data": "unseen", "images": 400, "top1_accuracy": 0.93}  # an export with one --evaluation report
+    assert accuracy(flat) == 0.93
+    assert accuracy({**flat, "object_wise": {"top1_accuracy": 0.88}}) == 0.88  # a keyed report wins
+    variant = {"source_evaluation": flat, "source_top1_accuracy": 0.898, "top1_cost_points": 0.5}
+    assert accuracy(variant) == pytest.approx(0.893)  # the source measured on the variant's images, less the cost
+    assert accuracy({"source_evaluation": flat, "top1_cost_points": 0.5}) == pytest.approx(0.925)
