@@ -99,7 +99,8 @@ def _floats(values: Any, n: int) -> tuple[float, ...]:
     return out
 
 
-def _grasp(g: dict[str, Any]) -> Grasp:
+def parse_grasp(g: dict[str, Any]) -> Grasp:
+    """One grasp of a response body (or its `dataclasses.asdict` form, which has the same keys)."""
     p = g["pixel"]
     cam, rob = g.get("camera"), g.get("robot")
     return Grasp(
@@ -121,7 +122,7 @@ def parse_result(body: dict[str, Any], round_trip_ms: float, request_id: str | N
     timing = body.get("timing_ms") or {}
     server = [float(timing.get(k, math.nan)) for k in _TIMING_KEYS]
     return GraspResult(
-        grasps=tuple(_grasp(g) for g in body["grasps"]),
+        grasps=tuple(parse_grasp(g) for g in body["grasps"]),
         frame=str(body.get("frame", "base")),
         model=ModelInfo(*(str(model.get(k, "")) for k in ("name", "mode", "version", "sha256"))),
         timing=Timing(*server, round_trip_ms=round_trip_ms),

@@ -82,8 +82,8 @@ for mode in rgbd depth grey_depth; do
     --out "runs/ugnet_$mode/verify"
 done
 # The int8 variants, calibrated on training frames, with their accuracy cost on the unseen-object test set and their
-# load-time reference check; the service serves one in place of its source only where it is >= 1.5x as fast on the
-# CPU it runs on at <= 1 point of top-1.
+# load-time reference check; the service serves one in place of its source only where, on the CPU it runs on, it has
+# >= 1.5x the throughput with every core busy, is no slower alone, and costs <= 1 point of top-1.
 for mode in rgbd depth grey_depth; do
   "$PY" -m model_export quantize --onnx "service/models/ugnet_$mode.onnx" --data "$DATA" --eval-data "$OBJECT_TEST" \
     --variants int8

@@ -19,18 +19,10 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from client.result import CameraPoint, Grasp, PixelGrasp, RobotGrasp
+from client.result import parse_grasp
 from sim_harness.objects import ObjectSpec, object_set
 from sim_harness.robot import ROBOT_KINDS, make_robot
 from sim_harness.trials import TrialConfig, TrialRunner, read_records, table_z_in_base
-
-
-def grasp_from_record(g: dict[str, Any]) -> Grasp:
-    """The client's Grasp back from the dict a trial record stores (`dataclasses.asdict`)."""
-    r = g["robot"]
-    robot = RobotGrasp(**{**r, "quaternion": tuple(r["quaternion"]), "approach": tuple(r["approach"])})
-    camera = CameraPoint(**g["camera"]) if g.get("camera") is not None else None
-    return Grasp(g["quality"], g["valid"], g["reason"], PixelGrasp(**g["pixel"]), camera, robot)
 
 
 def replay_trials(records: list[dict[str, Any]], specs: list[ObjectSpec], cfg: TrialConfig,
@@ -49,7 +41,7 @@ def replay_trials(records: list[dict[str, Any]], specs: list[ObjectSpec], cfg: T
                                  f"{record['object']}; pass the run's --objects")
             robot = make_robot(robot_kind, runner.physics)
             start = runner.physics.pose(obj.body)
-            again = runner.execute(robot, obj.body, grasp_from_record(record["grasp"]), table_z_in_base(robot), start)
+            again = runner.execute(robot, obj.body, parse_grasp(record["grasp"]), table_z_in_base(robot), start)
             out.append({"trial": record["trial"], "object": record["object"], "height_m": record["height_m"],
                         "robot": record["robot"], "success": record["success"], "replay_robot": robot_kind,
                         "replay_success": again["success"], "replay_opening_m": again["opening_m"],
