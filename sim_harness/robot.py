@@ -13,10 +13,12 @@ they are called here, on the same client, because only the arm needs them.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 import pybullet as p
+import pybullet_data
 from scipy.spatial.transform import Rotation
 
 from sim_harness.gripper import Gripper, GripperConfig
@@ -26,7 +28,23 @@ PANDA_URDF = "franka_panda/panda.urdf"
 PANDA_ARM_JOINTS = tuple(range(7))
 PANDA_FINGER_JOINTS = (9, 10)
 PANDA_EE_LINK = 11  # panda_grasptarget
-PANDA_TIP_BEYOND_EE_M = 0.011  # fingertips reach this far past panda_grasptarget (measured from the mesh AABB)
+PANDA_FINGER_MESH = Path(pybullet_data.getDataPath()) / "franka_panda" / "meshes" / "collision" / "finger.obj"
+PANDA_FINGER_JOINT_Z_M = 0.0584  # panda.urdf: finger joints' origin in the hand frame
+PANDA_EE_Z_M = 0.105  # panda.urdf: panda_grasptarget in the hand frame
+URDF_MESH_MARGIN_M = 0.001  # PyBullet keeps a URDF's convex hulls this far outside their vertices
+
+
+def mesh_reach_m(path: Path) -> float:
+    """Largest z of an OBJ's vertices: how far a finger reaches beyond its joint.
+
+    Read from the vertices because PyBullet's AABB is padded by about 4 mm, which once put the TCP 2.8 mm beyond
+    the fingertips' contact surface and every Panda grasp that much higher than the labeller's.
+    """
+    return max(float(line.split()[3]) for line in path.read_text().splitlines() if line.startswith("v "))
+
+
+# the fingertips' contact surface is this far past panda_grasptarget (8.2 mm)
+PANDA_TIP_BEYOND_EE_M = PANDA_FINGER_JOINT_Z_M + mesh_reach_m(PANDA_FINGER_MESH) + URDF_MESH_MARGIN_M - PANDA_EE_Z_M
 # panda_grasptarget closes along its y axis; the conventions' gripper frame closes along x.
 _CONVENTION_TO_PANDA = Pose((0.0, 0.0, -PANDA_TIP_BEYOND_EE_M),
                             tuple(Rotation.from_euler("z", -90, degrees=True).as_quat()))

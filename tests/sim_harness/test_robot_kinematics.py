@@ -1,12 +1,13 @@
 """The robot side alone: both robots put the TCP where they are told, in the base frame, and stay out of view."""
 
 import numpy as np
+import pybullet as p
 import pytest
 
 from sim_harness.camera import CameraConfig, look_at_pose, render
 from sim_harness.gripper import tcp_pose
-from sim_harness.physics import Physics, Pose
-from sim_harness.robot import PANDA_FINGER_JOINTS, make_robot
+from sim_harness.physics import Part, Physics, Pose
+from sim_harness.robot import make_robot
 
 
 def top_down(x: float, y: float, z: float, yaw: float) -> Pose:
@@ -31,11 +32,16 @@ def test_tcp_reaches_commanded_pose_in_base_frame(physics, kind):
     assert abs(abs(np.dot(closing, goal.matrix()[:3, 0])) - 1) < 1e-2  # same axis; the Panda may take the twin
 
 
-def test_panda_fingertips_are_at_the_tcp(physics):
-    robot = make_robot("panda", physics)
-    robot.move_to(top_down(0.5, 0.0, 0.04, 0.0), 1.0)
-    tips = min(physics.aabb(robot.body, j)[0][2] for j in PANDA_FINGER_JOINTS)
-    assert tips == pytest.approx(robot.tcp().position[2], abs=0.003)
+@pytest.mark.parametrize("kind", ["panda", "floating"])
+def test_fingertips_are_at_the_tcp(physics, kind):
+    """Surface to surface, as contacts see it: an AABB carries the collision margin (about 4 mm) and cannot tell."""
+    robot = make_robot(kind, physics)
+    slab_top = 0.01
+    slab = physics.create_body([Part("box", half_extents=(0.1, 0.1, slab_top / 2))], 0.0,
+                               robot.base * Pose((0.5, 0.0, slab_top / 2)))
+    robot.move_to(top_down(0.5, 0.0, 0.05, 0.0), 1.0)
+    gap = min(c[8] for c in p.getClosestPoints(robot.body, slab, 0.2, physicsClientId=physics.client))
+    assert gap == pytest.approx(robot.tcp().position[2] - slab_top, abs=0.001)
 
 
 def test_panda_reachability_is_the_workspace_and_kinematic_test(physics):
