@@ -2,7 +2,8 @@
 
 The pixel count is read from the file header (PNG IHDR, JPEG SOF, TIFF IFD, NPY header) or from the declared
 width x height BEFORE anything is decompressed, so a small file that inflates to gigapixels is refused cheaply.
-Decoding is OpenCV's; NPY is read with allow_pickle=False. Errors are ApiErrors naming the field.
+Common PNGs decode in `service.png`, with a faster inflate, the rest with OpenCV; NPY is read with
+allow_pickle=False. Errors are ApiErrors naming the field.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import struct
 import cv2
 import numpy as np
 
+from service import png
 from service.errors import invalid, malformed, too_large, unsupported
 
 MAGIC = {
@@ -128,8 +130,8 @@ def _encoding(data: bytes, declared: str | None, allowed: tuple[str, ...], field
 def _decode(
     data: bytes, declared: str | None, allowed: tuple[str, ...], width: int | None, height: int | None,
     max_pixels: int, field: str,
-) -> np.ndarray:
-    """Bytes -> array with OpenCV's channel order (BGR for colour files); raw and NPY as stored."""
+) -> tuple[np.ndarray, bool]:
+    """Bytes -> (array, whether colour is in R-G-B order): PNG fast path, raw and NPY as stored, OpenCV B-G-R."""
     kind = _encoding(data, declared, allowed, field)
     if kind in RAW:
         if width is None or height is None:
@@ -140,18 +142,25 @@ def _decode(
         if len(data) != expected:
             raise malformed(f"{kind} {width}x{height} needs {expected} bytes, got {len(data)}", field)
         shape = (height, width, channels) if channels > 1 else (height, width)
-        return np.frombuffer(data, dtype).reshape(shape)
+        return np.frombuffer(data, dtype).reshape(shape), True
     w, h = _header_size(data, kind, field)
     _check_pixels(w, h, max_pixels, field)
     if kind == "npy":
         try:
-            return np.load(io.BytesIO(data), allow_pickle=False)
+            return np.load(io.BytesIO(data), allow_pickle=False), True
         except (ValueError, OSError, EOFError) as exc:
             raise malformed(f"truncated or corrupt npy: {exc}", field) from exc
+    if kind == "png":
+        try:
+            image = png.decode(data)
+        except png.CorruptPng as exc:
+            raise malformed(f"truncated or corrupt png image: {exc}", field) from exc
+        if image is not None:
+            return image, True
     image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if image is None or image.shape[0] != h or image.shape[1] != w:
         raise malformed(f"truncated or corrupt {kind} image", field)
-    return image
+    return image, False
 
 
 def decode_depth(
@@ -159,7 +168,7 @@ def decode_depth(
     max_pixels: int,
 ) -> np.ndarray:
     """Depth image -> H x W float32 metres; 0, NaN and inf stay as they are (no reading)."""
-    raw = _decode(data, encoding, DEPTH_ENCODINGS, width, height, max_pixels, "depth")
+    raw, _ = _decode(data, encoding, DEPTH_ENCODINGS, width, height, max_pixels, "depth")
     if raw.ndim != 2:
         raise invalid(f"depth must have one channel, got shape {list(raw.shape)}", "depth", "wrong_shape")
     if raw.dtype not in DEFAULT_DEPTH_SCALE:
@@ -174,15 +183,13 @@ def decode_rgb(
     data: bytes, encoding: str | None, width: int | None, height: int | None, max_pixels: int
 ) -> np.ndarray:
     """Colour image -> H x W x 3 uint8 in R, G, B order."""
-    declared = ALIASES.get(encoding, encoding) if encoding else None
-    raw = _decode(data, encoding, RGB_ENCODINGS, width, height, max_pixels, "rgb")
+    raw, in_rgb_order = _decode(data, encoding, RGB_ENCODINGS, width, height, max_pixels, "rgb")
     if raw.dtype != np.uint8:
         raise invalid(f"rgb must be 8-bit, got {raw.dtype}", "rgb", "wrong_dtype")
-    stored_rgb = declared == "rgb8" or sniff(data) == "npy"
     if raw.ndim == 2:
         return cv2.cvtColor(raw, cv2.COLOR_GRAY2RGB)
     if raw.ndim != 3 or raw.shape[2] not in (3, 4):
         raise invalid(f"rgb must have 3 channels, got shape {list(raw.shape)}", "rgb", "wrong_shape")
-    if stored_rgb:
+    if in_rgb_order:
         return raw[..., :3]
     return cv2.cvtColor(raw, cv2.COLOR_BGRA2RGB if raw.shape[2] == 4 else cv2.COLOR_BGR2RGB)
