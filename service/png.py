@@ -3,9 +3,9 @@
 libpng (through OpenCV) spends most of a depth frame's decode in zlib's inflate; ISA-L's inflate is about 2.5x
 faster on the same stream, and None/Sub rows unfilter as a running sum along each row, which numpy does at memory
 speed. OpenCV's encoder and depth cameras' drivers write such rows. Colour comes out in R, G, B order, the file's,
-with no swap to OpenCV's B, G, R and back. Anything else (palettes, alpha, interlacing, Up/Average/Paeth rows)
-returns None and goes to OpenCV, so every valid PNG still decodes, to the same pixels. Chunk CRCs are checked and
-the inflate is bounded by the header's size, as libpng does.
+with no swap to OpenCV's B, G, R and back. Anything else (palettes, alpha or tRNS transparency, interlacing,
+Up/Average/Paeth rows) returns None and goes to OpenCV, so every valid PNG still decodes, to the same pixels. Chunk
+CRCs are checked and the inflate is bounded by the header's size, as libpng does.
 """
 
 from __future__ import annotations
@@ -56,6 +56,8 @@ def decode(data: bytes) -> np.ndarray | None:
     if colour not in CHANNELS or depth not in (8, 16) or interlace != NO_INTERLACE:
         return None
     chunks = _chunks(data)
+    if any(kind == b"tRNS" for kind, _ in chunks):  # OpenCV adds an alpha channel for it
+        return None
     channels, sample = CHANNELS[colour], depth // 8
     bpp = channels * sample
     stride = 1 + width * bpp

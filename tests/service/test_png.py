@@ -75,6 +75,13 @@ def test_alpha_and_palette_pngs_are_left_to_opencv():
     np.testing.assert_array_equal(decode_rgb(data, "png", None, None, 10**6), rgba[..., [2, 1, 0]])
 
 
+def test_a_transparency_key_is_left_to_opencv():
+    data = handmade(np.zeros((4, 8), np.uint8), np.zeros(4), 16)
+    at = data.index(b"IDAT") - 4
+    data = data[:at] + chunk(b"tRNS", b"\x00\x00") + data[at:]
+    assert png.decode(data) is None
+
+
 def corrupted_idat(data: bytes) -> bytes:
     at = data.index(b"IDAT") + 10
     return data[:at] + bytes([data[at] ^ 0xFF]) + data[at + 1 :]
