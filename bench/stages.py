@@ -19,6 +19,7 @@ from collections import defaultdict
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import cv2
 import numpy as np
 from tqdm import tqdm
 
@@ -28,6 +29,7 @@ from bench.model_source import serving_folder
 from bench.report import PressureWindow, latency_summary, table, write_result
 from bench.server import ServiceProcess
 from service.body import parse_body
+from service.decode import decode_depth, decode_rgb
 from service.pipeline import decode_frame, frame_grasps, grasp_json, model_input
 from service.preprocess import crop_resize, inpaint_depth, normalise_depth, relief, resample_depth
 from service.registry import Registry
@@ -35,6 +37,8 @@ from service.settings import Settings
 
 STAGES = ("parse", "decode", "preprocess", "inference", "postprocess", "geometry", "serialise")
 PREPROCESS_PARTS = ("depth_resample", "depth_inpaint", "depth_normalise", "rgb_resize")
+# the service's decoders against OpenCV's alone, on the same bytes (PNG frames take `service.png`'s fast path)
+DECODE_PARTS = ("depth_decode", "depth_decode_opencv", "rgb_decode", "rgb_decode_opencv")
 
 
 def time_request(registry: Registry, body: bytes, content_type: bytes, side: ThreadPoolExecutor,
@@ -80,6 +84,18 @@ def time_request(registry: Registry, body: bytes, content_type: bytes, side: Thr
     if frame.rgb is not None:
         crop_resize(frame.rgb, crop)
     ms["rgb_resize"] = (time.perf_counter() - t) * 1000.0
+    for name, image in (("depth", req.depth), ("rgb", req.rgb)):
+        if image is None:
+            continue
+        t = time.perf_counter()
+        if name == "depth":
+            decode_depth(image.data, image.encoding, req.depth_scale, image.width, image.height, settings.max_pixels)
+        else:
+            decode_rgb(image.data, image.encoding, image.width, image.height, settings.max_pixels)
+        ms[f"{name}_decode"] = (time.perf_counter() - t) * 1000.0
+        t = time.perf_counter()
+        cv2.imdecode(np.frombuffer(image.data, np.uint8), cv2.IMREAD_UNCHANGED)
+        ms[f"{name}_decode_opencv"] = (time.perf_counter() - t) * 1000.0
     return ms
 
 
@@ -104,8 +120,8 @@ def in_process(ctx: BenchContext, repeats: int) -> dict:
         totals = np.sum([by_stage[s] for s in STAGES], axis=0)
         rows = {s: {"p50_ms": round(float(np.median(by_stage[s])), 3),
                     "mean_ms": round(float(np.mean(by_stage[s])), 3),
-                    "share": round(float(np.mean(by_stage[s]) / totals.mean()), 4)} for s in (*STAGES,
-                                                                                              *PREPROCESS_PARTS)}
+                    "share": round(float(np.mean(by_stage[s]) / totals.mean()), 4)}
+                for s in (*STAGES, *PREPROCESS_PARTS, *DECODE_PARTS) if by_stage[s]}
         rows["total"] = {"p50_ms": round(float(np.median(totals)), 3), "mean_ms": round(float(totals.mean()), 3),
                          "share": 1.0}
         result[encoding] = rows
@@ -183,7 +199,8 @@ def run(ctx: BenchContext) -> dict:
         http = http_split(ctx, folder, requests)
         profile = event_loop_profile(ctx, folder, requests)
     rows = [{"stage": s, **{f"{e} p50 ms": local[e][s]["p50_ms"] for e in local},
-             "share (multipart)": local["multipart"][s]["share"]} for s in (*STAGES, "total", *PREPROCESS_PARTS)]
+             "share (multipart)": local["multipart"][s]["share"]}
+            for s in (*STAGES, "total", *PREPROCESS_PARTS, *DECODE_PARTS) if s in local["multipart"]]
     print(table(rows, ["stage", "multipart p50 ms", "json p50 ms", "share (multipart)"]))
     http_rows = [{"encoding": e, "client p50 ms": h["client"]["p50_ms"], "planning p50 ms": h[
         "server_planning_p50_ms"], "HTTP overhead p50 ms": h["http_overhead_p50_ms"]} for e, h in http.items()]

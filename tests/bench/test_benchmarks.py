@@ -22,6 +22,7 @@ def test_stages_splits_the_request_and_profiles_the_event_loop(model_dir: Path, 
     assert {"parse", "decode", "preprocess", "inference", "postprocess", "geometry", "serialise"} <= set(stages)
     assert sum(stages[s]["share"] for s in ("parse", "decode", "preprocess", "inference", "postprocess",
                                             "geometry", "serialise")) == pytest.approx(1.0, abs=0.01)
+    assert {"depth_decode", "depth_decode_opencv", "rgb_decode", "rgb_decode_opencv"} <= set(stages)
     assert result["http"]["json"]["client"]["n"] >= 10
     assert result["event_loop_profile"]["top_by_tottime"]
     assert result["model"]["source"] == f"trained, in {model_dir.name}/"
