@@ -86,6 +86,18 @@ def cmd_export(args: argparse.Namespace) -> None:
           f"sha256 {manifest.sha256[:12]}...")
 
 
+def cmd_optimise(args: argparse.Namespace) -> None:
+    from model_export.graph import optimise_file
+
+    for path in args.onnx:
+        result = optimise_file(path)
+        if result["fused_heads"]:
+            print(f"{path}: {result['fused_heads']} output heads fused into one convolution, outputs within "
+                  f"{result['max_abs_diff']:.1e}, sha256 {result['sha256'][:12]}... recorded in its manifest")
+        else:
+            print(f"{path}: nothing to fuse, left as it was")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m model_export",
                                      description="UG-Net V2 grasp network: size, training, evaluation, ONNX export.")
@@ -187,6 +199,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "smoothing, 2); the reported quality keeps the Q smoothing. Choose it on validation images "
                         "(`sim_harness verify --split`)")
     p.set_defaults(func=cmd_export)
+
+    p = sub.add_parser("optimise", help="fuse the output heads of shipped ONNX models in place (exact)",
+                       description="Rewrite NAME.onnx so that ONNX Runtime reads the last feature map once for all "
+                                   "four output maps (model_export.graph), check the outputs are unchanged, and "
+                                   "record the new sha256 in NAME.json. New exports are written this way already.")
+    p.add_argument("--onnx", nargs="+", required=True, type=Path, help="models to rewrite, e.g. service/models/*.onnx")
+    p.set_defaults(func=cmd_optimise)
 
     from model_export import quantize, triton
 

@@ -18,10 +18,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import onnx
 import torch
 
 from model_export.checkpoint import configs_from_checkpoint, load_checkpoint, model_from_checkpoint, save_weights
 from model_export.evaluate import manifest_figures, onnx_predictor
+from model_export.graph import fuse_output_heads
 from model_export.network import count_parameters
 from service.manifest import INPUT_NAME, MODES, OUTPUT_NAMES, Manifest, sha256_file
 
@@ -31,7 +33,8 @@ PARITY_TOLERANCE = 1e-4
 
 def export_onnx(model: torch.nn.Module, in_channels: int, input_size: int, path: str | Path,
                 opset: int = OPSET) -> None:
-    """Write the graph with all weights inside one file (no external data)."""
+    """Write the graph with all weights inside one file (no external data), its output heads fused into one
+    convolution (`model_export.graph`)."""
     model.eval()
     example = torch.rand(2, in_channels, input_size, input_size)
     batch = torch.export.Dim("batch", min=1, max=1024)
@@ -42,6 +45,9 @@ def export_onnx(model: torch.nn.Module, in_channels: int, input_size: int, path:
         torch.onnx.export(model, (example,), str(path), input_names=[INPUT_NAME], output_names=list(OUTPUT_NAMES),
                           opset_version=opset, dynamo=True, external_data=False, verbose=False,
                           dynamic_shapes={"x": {0: batch}})
+    graph = onnx.load(str(path))
+    if fuse_output_heads(graph):
+        onnx.save(graph, str(path))
 
 
 def parity(model: torch.nn.Module, onnx_path: str | Path, x: np.ndarray) -> float:

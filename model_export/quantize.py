@@ -25,6 +25,7 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
+from model_export.graph import upconvs_as_depth_to_space
 from service.manifest import Manifest, sha256_file
 from service.selfcheck import deviation, save_reference
 
@@ -54,9 +55,19 @@ class FrameReader:
 
 
 def output_producers(model: onnx.ModelProto) -> list[str]:
-    """Names of the nodes that write the graph outputs (the linear heads), kept in float by int8."""
-    outputs = {o.name for o in model.graph.output}
-    return [node.name for node in model.graph.node if outputs.intersection(node.output)]
+    """Names of the nodes that make the graph outputs, kept in float by int8: the linear heads, and the Split
+    between them and the outputs where they were fused into one convolution (`model_export.graph`)."""
+    producer = {name: node for node in model.graph.node for name in node.output}
+    found: dict[str, None] = {}
+    wanted = [o.name for o in model.graph.output]
+    while wanted:
+        node = producer.get(wanted.pop())
+        if node is None or node.name in found:
+            continue
+        found[node.name] = None
+        if node.op_type == "Split":
+            wanted.append(node.input[0])
+    return list(found)
 
 
 def quantize_int8(source: str | Path, out: str | Path, inputs: Iterable[np.ndarray], input_name: str = "input",
@@ -69,7 +80,8 @@ def quantize_int8(source: str | Path, out: str | Path, inputs: Iterable[np.ndarr
     weights give CPU-dependent results while 7-bit ones compute the same integers on every x86 CPU. (U8U8 and S8S8
     QDQ are also exact everywhere but ran slower than float32 here.) The graph is first run through ORT's
     quantisation pre-processing (shape inference and fusions), as ORT's documentation asks, so the quantised graph
-    has the fused convolutions the runtime executes.
+    has the fused convolutions the runtime executes. Before that the 2x2 up-convolutions are rewritten as 1x1
+    convolutions + DepthToSpace (`model_export.graph`, exact), which int8 runs in int8 instead of in float.
     """
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
@@ -78,8 +90,11 @@ def quantize_int8(source: str | Path, out: str | Path, inputs: Iterable[np.ndarr
     if not inputs:
         raise ValueError("int8 calibration needs at least one input frame")
     with tempfile.TemporaryDirectory() as scratch:
-        prepared = Path(scratch) / "prepared.onnx"
-        quant_pre_process(str(source), str(prepared))
+        rewritten, prepared = Path(scratch) / "rewritten.onnx", Path(scratch) / "prepared.onnx"
+        graph = onnx.load(str(source))
+        upconvs = upconvs_as_depth_to_space(graph)
+        onnx.save(graph, str(rewritten))
+        quant_pre_process(str(rewritten), str(prepared))
         keep_float = output_producers(onnx.load(prepared))
         quantize_static(
             str(prepared), str(out), FrameReader(input_name, inputs), quant_format=QuantFormat.QDQ,
@@ -88,7 +103,8 @@ def quantize_int8(source: str | Path, out: str | Path, inputs: Iterable[np.ndarr
         )
     return {"method": "onnxruntime.quantization.quantize_static", "format": "QDQ", "per_channel": per_channel,
             "activations": "uint8", "weights": "int8", "reduce_range": True, "calibration": "MinMax",
-            "calibration_frames": len(inputs), "float_nodes": keep_float}
+            "calibration_frames": len(inputs), "float_nodes": keep_float,
+            "upconvs_as_depth_to_space": upconvs}
 
 
 def _to_fp16(tensor: TensorProto) -> TensorProto:

@@ -1,0 +1,159 @@
+"""Exact rewrites of an exported graph that ONNX Runtime runs faster: the numbers it computes do not change.
+
+- `fuse_output_heads`: the networks end in four one-channel convolutions (q, cos 2phi, sin 2phi, width) that read
+  the same features. Run separately, each one reads the whole 304 x 304 feature map again and ORT converts it to
+  its blocked layout again; one convolution with four output channels and a Split reads it once. On int8 graphs
+  the heads are float, so the feature map is also dequantised once instead of four times.
+- `upconvs_as_depth_to_space`: a 2x2 stride-2 ConvTranspose (U-Net up-sampling) writes, for each input pixel, one
+  2x2 block of outputs: that is a 1x1 convolution to 4x the channels followed by DepthToSpace (CRD order). ORT's
+  int8 quantisation runs a Conv in int8 but keeps a ConvTranspose in float (dequantise, up-convolve, quantise
+  again), so the rewrite lets the up-sampling run in int8. For float32 the ConvTranspose kernel is as fast, so it
+  is applied before quantising only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import onnx
+from onnx import helper, numpy_helper
+
+CONV_SHAPE_ATTRIBUTES = ("kernel_shape", "pads", "strides", "dilations", "group", "auto_pad")
+PARITY_TOLERANCE = 1e-5  # float rounding of a different accumulation order, nothing more
+
+
+def _attributes(node: onnx.NodeProto) -> dict:
+    return {a.name: helper.get_attribute_value(a) for a in node.attribute}
+
+
+def _replace_nodes(graph: onnx.GraphProto, replaced: dict[int, list[onnx.NodeProto]]) -> None:
+    """Put each node index's replacement (possibly several nodes) in its place, keeping the topological order."""
+    nodes = [new for i, node in enumerate(graph.node) for new in replaced.get(i, [node])]
+    del graph.node[:]
+    graph.node.extend(nodes)
+
+
+def _drop_unused_initializers(graph: onnx.GraphProto) -> None:
+    used = {name for node in graph.node for name in node.input}
+    kept = [t for t in graph.initializer if t.name in used]
+    del graph.initializer[:]
+    graph.initializer.extend(kept)
+
+
+def fuse_output_heads(model: onnx.ModelProto) -> int:
+    """Convolutions that each write one graph output and share their input and shape attributes become one
+    convolution + Split, with the outputs keeping their names. Returns the number of convolutions fused."""
+    graph = model.graph
+    outputs = {o.name for o in graph.output}
+    weights = {t.name: t for t in graph.initializer}
+    groups: dict[tuple, list[int]] = {}
+    for i, node in enumerate(graph.node):
+        if (node.op_type == "Conv" and len(node.output) == 1 and node.output[0] in outputs
+                and all(name in weights for name in node.input[1:])):
+            shape = tuple(sorted((k, str(v)) for k, v in _attributes(node).items() if k in CONV_SHAPE_ATTRIBUTES))
+            groups.setdefault((node.input[0], shape), []).append(i)
+    replaced: dict[int, list[onnx.NodeProto]] = {}
+    fused = 0
+    for (features, _), members in groups.items():
+        if len(members) < 2:
+            continue
+        heads = [graph.node[i] for i in members]
+        kernels = [numpy_helper.to_array(weights[h.input[1]]) for h in heads]
+        biases = [numpy_helper.to_array(weights[h.input[2]]) if len(h.input) > 2
+                  else np.zeros(k.shape[0], k.dtype) for h, k in zip(heads, kernels, strict=True)]
+        name = f"{heads[0].name}_fused_heads"
+        graph.initializer.extend([
+            numpy_helper.from_array(np.concatenate(kernels), f"{name}.weight"),
+            numpy_helper.from_array(np.concatenate(biases), f"{name}.bias"),
+            numpy_helper.from_array(np.array([k.shape[0] for k in kernels], np.int64), f"{name}.split"),
+        ])
+        conv = helper.make_node("Conv", [features, f"{name}.weight", f"{name}.bias"], [f"{name}_out"], name=name)
+        conv.attribute.extend(a for a in heads[0].attribute if a.name in CONV_SHAPE_ATTRIBUTES)
+        split = helper.make_node("Split", [f"{name}_out", f"{name}.split"], [h.output[0] for h in heads],
+                                 name=f"{name}_split", axis=1)
+        replaced.update({i: [] for i in members[1:]})
+        replaced[members[0]] = [conv, split]  # where the first head stood: its input exists by then
+        fused += len(heads)
+    if fused:
+        _replace_nodes(graph, replaced)
+        _drop_unused_initializers(graph)
+    return fused
+
+
+def upconvs_as_depth_to_space(model: onnx.ModelProto) -> int:
+    """Every 2x2 stride-2 unpadded ConvTranspose -> 1x1 Conv + DepthToSpace; returns how many were rewritten."""
+    graph = model.graph
+    weights = {t.name: t for t in graph.initializer}
+    replaced: dict[int, list[onnx.NodeProto]] = {}
+    for i, node in enumerate(graph.node):
+        if node.op_type != "ConvTranspose" or not all(name in weights for name in node.input[1:]):
+            continue
+        attrs = _attributes(node)
+        kernel = numpy_helper.to_array(weights[node.input[1]])  # [in, out, kh, kw]
+        if (kernel.shape[2:] != (2, 2) or list(attrs.get("strides", [])) != [2, 2] or any(attrs.get("pads", [0]))
+                or attrs.get("group", 1) != 1 or any(attrs.get("output_padding", [0]))
+                or any(d != 1 for d in attrs.get("dilations", [1])) or attrs.get("auto_pad", b"NOTSET") != b"NOTSET"
+                or "output_shape" in attrs):
+            continue
+        out_channels = kernel.shape[1]
+        bias = (numpy_helper.to_array(weights[node.input[2]]) if len(node.input) > 2
+                else np.zeros(out_channels, kernel.dtype))
+        # Output channel c*4 + dy*2 + dx of the 1x1 convolution is pixel (dy, dx) of channel c's 2x2 block: the
+        # order DepthToSpace's CRD mode reads.
+        pointwise = kernel.transpose(1, 2, 3, 0).reshape(out_channels * 4, kernel.shape[0], 1, 1)
+        name = f"{node.name}_as_depth_to_space"
+        graph.initializer.extend([numpy_helper.from_array(np.ascontiguousarray(pointwise), f"{name}.weight"),
+                                  numpy_helper.from_array(np.repeat(bias, 4), f"{name}.bias")])
+        replaced[i] = [
+            helper.make_node("Conv", [node.input[0], f"{name}.weight", f"{name}.bias"], [f"{name}_blocks"],
+                             name=f"{name}_conv", kernel_shape=[1, 1]),
+            helper.make_node("DepthToSpace", [f"{name}_blocks"], list(node.output), name=name, blocksize=2,
+                             mode="CRD"),
+        ]
+    if replaced:
+        _replace_nodes(graph, replaced)
+        _drop_unused_initializers(graph)
+        del graph.value_info[:]  # shapes of the replaced tensors are inferred again by whoever needs them
+    return len(replaced)
+
+
+def outputs_agree(before: onnx.ModelProto, after: onnx.ModelProto, seed: int = 0) -> float:
+    """Largest output difference between two graphs of the same interface on one random frame (0 when equal)."""
+    import onnxruntime as ort
+
+    sessions = [ort.InferenceSession(m.SerializeToString(), providers=["CPUExecutionProvider"])
+                for m in (before, after)]
+    source = sessions[0].get_inputs()[0]
+    shape = [d if isinstance(d, int) else 1 for d in source.shape]
+    feed = {source.name: np.random.default_rng(seed).random(shape, dtype=np.float32)}
+    results = [s.run(None, feed) for s in sessions]
+    return max(float(np.max(np.abs(a - b))) for a, b in zip(*results, strict=True))
+
+
+def optimise_file(onnx_path: str | Path) -> dict[str, Any]:
+    """Fuse the output heads of a shipped NAME.onnx in place and give NAME.json the new checksum, after checking
+    that the outputs did not change (`PARITY_TOLERANCE`). A graph that has nothing to fuse is left untouched."""
+    from service.manifest import Manifest, sha256_file
+
+    onnx_path = Path(onnx_path)
+    manifest_path = onnx_path.with_suffix(".json")
+    manifest = Manifest.load(manifest_path)
+    manifest.verify(manifest_path)
+    before = onnx.load(str(onnx_path))
+    after = onnx.ModelProto()
+    after.CopyFrom(before)
+    fused = fuse_output_heads(after)
+    if not fused:
+        return {"model": manifest.name, "fused_heads": 0}
+    onnx.checker.check_model(after)
+    diff = outputs_agree(before, after)
+    if diff > PARITY_TOLERANCE:
+        raise RuntimeError(f"{onnx_path}: fusing the heads changed the outputs by {diff:.2e}; nothing written")
+    onnx.save(after, str(onnx_path))
+    sha = sha256_file(onnx_path)
+    version = manifest.version.replace(manifest.sha256[:12], sha[:12])
+    replace(manifest, sha256=sha, version=version).save(manifest_path)
+    return {"model": manifest.name, "fused_heads": fused, "max_abs_diff": diff, "sha256": sha}

@@ -1,0 +1,98 @@
+"""The graph rewrites are exact: same outputs, fewer or int8-friendly operators, manifests kept true."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import onnx
+import pytest
+from onnx import helper, numpy_helper
+
+from model_export.evaluate import onnx_predictor
+from model_export.graph import fuse_output_heads, optimise_file, outputs_agree, upconvs_as_depth_to_space
+from model_export.quantize import make_variant, output_producers
+from service.manifest import OUTPUT_NAMES, Manifest, sha256_file
+from tests.tiny_models import build_small_unet
+
+
+@pytest.fixture()
+def unet(tmp_path: Path) -> Path:
+    return build_small_unet(tmp_path, "small_rgbd", seed=3)
+
+
+def ops(model: onnx.ModelProto) -> list[str]:
+    return [node.op_type for node in model.graph.node]
+
+
+def test_fused_heads_give_the_same_maps_from_one_convolution(unet: Path) -> None:
+    before = onnx.load(unet)
+    after = onnx.load(unet)
+    assert fuse_output_heads(after) == 4
+    onnx.checker.check_model(after)
+    assert ops(before).count("Conv") - ops(after).count("Conv") == 3 and ops(after).count("Split") == 1
+    assert [o.name for o in after.graph.output] == list(OUTPUT_NAMES)
+    assert outputs_agree(before, after) <= 1e-6
+    assert fuse_output_heads(after) == 0  # nothing left to fuse
+
+
+def test_heads_with_different_inputs_are_not_fused(unet: Path) -> None:
+    model = onnx.load(unet)
+    width_head = next(n for n in model.graph.node if n.output[0] == "width")
+    width_head.input[0] = "c3"  # before the ReLU: another feature map
+    assert fuse_output_heads(model) == 3
+    assert outputs_agree(onnx.load(unet), model) > 0  # the width head really reads something else now
+
+
+def test_upconvolutions_become_pointwise_convolutions_and_depth_to_space(unet: Path) -> None:
+    before = onnx.load(unet)
+    after = onnx.load(unet)
+    assert upconvs_as_depth_to_space(after) == 1
+    onnx.checker.check_model(after)
+    assert "ConvTranspose" not in ops(after) and "DepthToSpace" in ops(after)
+    assert outputs_agree(before, after) <= 1e-5
+
+
+def test_other_transposed_convolutions_are_left_alone(tmp_path: Path) -> None:
+    """GR-ConvNet's 4x4 stride-2 padded up-convolutions are not a pixel shuffle."""
+    rng = np.random.default_rng(0)
+    graph = helper.make_graph(
+        [helper.make_node("ConvTranspose", ["x", "w"], ["y"], strides=[2, 2], pads=[1, 1, 1, 1])], "g",
+        [helper.make_tensor_value_info("x", onnx.TensorProto.FLOAT, [1, 2, 8, 8])],
+        [helper.make_tensor_value_info("y", onnx.TensorProto.FLOAT, None)],
+        [numpy_helper.from_array(rng.random((2, 3, 4, 4), dtype=np.float32), "w")])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
+    assert upconvs_as_depth_to_space(model) == 0
+    assert ops(model) == ["ConvTranspose"]
+
+
+def test_optimise_file_rewrites_in_place_and_records_the_new_checksum(unet: Path) -> None:
+    x = np.random.default_rng(1).random((1, 4, 304, 304), dtype=np.float32)
+    expected = onnx_predictor(unet)(x)
+    old = Manifest.load(unet.with_suffix(".json"))
+    result = optimise_file(unet)
+    assert result["fused_heads"] == 4
+    new = Manifest.load(unet.with_suffix(".json"))
+    assert new.sha256 == sha256_file(unet) != old.sha256
+    assert new.verify(unet.with_suffix(".json")) == unet
+    for want, got in zip(expected, onnx_predictor(unet)(x), strict=True):
+        np.testing.assert_allclose(got, want, atol=1e-6)
+    manifest_text = unet.with_suffix(".json").read_text()
+    assert optimise_file(unet) == {"model": "small_rgbd", "fused_heads": 0}
+    assert unet.with_suffix(".json").read_text() == manifest_text  # a second run changes nothing
+    assert json.loads(manifest_text)["evaluation"] == json.loads(json.dumps(old.evaluation))
+
+
+def test_int8_of_a_fused_model_runs_the_upsampling_in_int8_and_the_heads_in_float(unet: Path) -> None:
+    optimise_file(unet)
+    rng = np.random.default_rng(2)
+    out, manifest = make_variant(unet, "int8", [rng.random((4, 304, 304), dtype=np.float32) for _ in range(2)])
+    model = onnx.load(out)
+    assert "ConvTranspose" not in ops(model) and "DepthToSpace" in ops(model)
+    assert manifest.training["int8"]["upconvs_as_depth_to_space"] == 1
+    producers = {o: n for n in model.graph.node for o in n.output}
+    split = producers["q"]
+    assert split.op_type == "Split" and producers[split.input[0]].op_type == "Conv"  # float: no QDQ between
+    assert {producers[name].name for name in OUTPUT_NAMES} | {producers[split.input[0]].name} <= set(
+        manifest.training["int8"]["float_nodes"])
+    assert set(output_producers(onnx.load(unet))) == set(manifest.training["int8"]["float_nodes"])
