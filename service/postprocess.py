@@ -36,13 +36,29 @@ class PostprocessConfig:
     measure_width: bool = False  # metric models: the chord measured in the input's relief (module docstring)
     jaw_reach_m: float = 0.025  # the pads reach this far below the surface at the centre (Algorithm 1's descent)
     pad_gap_m: float = 0.01  # a pad goes down into gaps at least this wide (thinner grooves are bridged)
+    # Calibration: (smoothed Q, probability that the grasp holds) knots, increasing in both, fitted on grasps
+    # executed in simulation (`sim_harness calibrate`); the reported quality is Q read through them. None: Q as is.
+    quality_knots: tuple[tuple[float, float], ...] | None = None
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        data = asdict(self)
+        if self.quality_knots is not None:
+            data["quality_knots"] = [list(k) for k in self.quality_knots]
+        return data
 
     @classmethod
     def from_dict(cls, data: dict) -> PostprocessConfig:
+        knots = data.get("quality_knots")
+        if knots is not None:
+            data = {**data, "quality_knots": tuple((float(q), float(p)) for q, p in knots)}
         return cls(**data)
+
+    def quality(self, q: float) -> float:
+        """The quality a grasp reports: smoothed Q through the calibration where there is one, in [0, 1]."""
+        if self.quality_knots is not None:
+            raw, calibrated = zip(*self.quality_knots, strict=True)
+            q = float(np.interp(q, raw, calibrated))
+        return float(np.clip(q, 0.0, 1.0))
 
 
 @dataclass(frozen=True)
@@ -132,7 +148,7 @@ def find_peaks(q: np.ndarray, top_k: int, min_quality: float, nms_radius_px: int
     return kept
 
 
-PEAK_POOL = 64  # with a quality floor and select_sigma, the peaks the floor is applied to
+PEAK_POOL = 64  # with a quality floor, the peaks the floor is applied to
 CHORD_STEP_PX = 0.5  # the closing line is sampled every half map pixel
 MIN_CHORD_RELIEF_M = 0.004  # below this height the line is on the table: the pads pass over it
 WALL_LOOKBACK_PX = 3.0  # a wall's top is read this far inside the crossing (wider than the relief's edge blur)
@@ -235,7 +251,8 @@ def decode_grasps(
 ) -> list[PixelGrasp]:
     """Best grasps first. Grasps are the peaks of Q smoothed with `select_sigma` (where set; else `q_sigma`): a wider
     Gaussian prefers the middle of a region of good grasps, which tolerates the robot's position error, to a lone
-    spike at an object's corner. Quality is Q smoothed with `q_sigma` there, clipped to [0, 1]. Metric models need
+    spike at an object's corner. Quality is Q smoothed with `q_sigma` there, read through the calibration where the
+    manifest has one (`PostprocessConfig.quality`), in [0, 1]; `min_quality` applies to it. Metric models need
     `px_per_m` (`PreprocessConfig.model_px_per_m`) for the width in model pixels at the reference depth;
     with `cfg.measure_width` they also need `height_m`, the input's relief in metres, to measure the chord in.
 
@@ -243,14 +260,14 @@ def decode_grasps(
     smoothed at the peaks alone, which gives the values `smooth_maps` would hold there at a fraction of the cost.
     """
     q = np.asarray(q, dtype=np.float32)
+    pool_size = top_k if min_quality <= 0 else PEAK_POOL
     if cfg.select_sigma is None:
         q_s = _blur(q, cfg.q_sigma)
-        peaks = [(r, c, float(q_s[r, c])) for r, c in find_peaks(q_s, top_k, min_quality, cfg.nms_radius_px)]
-    else:  # peaks of the wider smoothing, kept where their quality passes
-        pool = find_peaks(_blur(q, cfg.select_sigma), top_k if min_quality <= 0 else PEAK_POOL, -np.inf,
-                          cfg.nms_radius_px)
-        rated = [(r, c, _smoothed_at(q, r, c, cfg.q_sigma)) for r, c in pool]
-        peaks = [peak for peak in rated if peak[2] >= min_quality][:top_k]
+        rated = [(r, c, cfg.quality(q_s[r, c])) for r, c in find_peaks(q_s, pool_size, -np.inf, cfg.nms_radius_px)]
+    else:  # peaks of the wider smoothing, rated by Q smoothed with q_sigma
+        pool = find_peaks(_blur(q, cfg.select_sigma), pool_size, -np.inf, cfg.nms_radius_px)
+        rated = [(r, c, cfg.quality(_smoothed_at(q, r, c, cfg.q_sigma))) for r, c in pool]
+    peaks = [peak for peak in rated if peak[2] >= min_quality][:top_k]  # the floor applies to the reported quality
     unit = width_unit(cfg, px_per_m)
     grasps = []
     for r, c, quality in peaks:
@@ -269,5 +286,5 @@ def decode_grasps(
             v -= chord.midpoint_px * math.sin(angle)
             width_px, width_m = chord.length_px, None
         grasps.append(PixelGrasp(u=u, v=v, angle=float(angle), width_px=width_px,
-                                 quality=float(np.clip(quality, 0.0, 1.0)), width_m=width_m))
+                                 quality=quality, width_m=width_m))
     return grasps

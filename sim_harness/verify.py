@@ -110,7 +110,9 @@ def verify(client: GraspClient, data: Path, indices: list[int], mode: str, margi
             records.append({"image": i, "scene": meta["scene"], "height_m": meta["height_m"],
                             "object_ids": meta["object_ids"], "grasps": len(result.grasps),
                             "top1": bool(outcomes[:1] and outcomes[0]), "top5": any(outcomes),
-                            "width_m": result.grasps[0].robot.width_m if result.grasps else None})
+                            "width_m": result.grasps[0].robot.width_m if result.grasps else None,
+                            "quality": result.grasps[0].quality if result.grasps else None,
+                            "model": result.model.name})
     finally:
         cache.close()
     return records

@@ -99,3 +99,33 @@ def test_a_quality_floor_with_selection_smoothing_skips_peaks_below_it():
     args = (q, np.ones_like(q), np.zeros_like(q), np.full_like(q, 0.4))
     grasps = decode_grasps(*args, PostprocessConfig(select_sigma=8.0), top_k=1, min_quality=0.5)
     assert len(grasps) == 1 and (grasps[0].u, grasps[0].v) == pytest.approx((102.5, 202.5), abs=1.5)
+
+
+KNOTS = ((0.2, 0.5), (0.6, 0.95))
+
+
+@pytest.mark.parametrize("select_sigma", [None, 8.0])
+def test_calibration_changes_the_reported_quality_not_the_grasp(select_sigma):
+    args = maps([(100, 150, 0.4), (200, 50, 0.3)])
+    plain = decode_grasps(*args, PostprocessConfig(select_sigma=select_sigma), top_k=2)
+    calibrated = decode_grasps(*args, PostprocessConfig(select_sigma=select_sigma, quality_knots=KNOTS), top_k=2)
+    assert [(g.u, g.v, g.angle) for g in plain] == [(g.u, g.v, g.angle) for g in calibrated]
+    for p, c in zip(plain, calibrated, strict=True):
+        assert c.quality == pytest.approx(float(np.interp(p.quality, (0.2, 0.6), (0.5, 0.95))), abs=1e-6)
+        assert c.quality > p.quality
+
+
+def test_the_quality_floor_applies_to_the_calibrated_quality():
+    args = maps([(100, 150, 0.4)])
+    cfg = PostprocessConfig(select_sigma=8.0, quality_knots=KNOTS)
+    assert decode_grasps(*args, PostprocessConfig(select_sigma=8.0), min_quality=0.6) == []
+    (g,) = decode_grasps(*args, cfg, min_quality=0.6)  # raw ~0.4 reads ~0.72 once calibrated
+    assert g.quality >= 0.6
+
+
+def test_calibration_survives_the_manifest_round_trip():
+    cfg = PostprocessConfig(select_sigma=8.0, quality_knots=KNOTS)
+    assert PostprocessConfig.from_dict(cfg.to_dict()) == cfg
+    assert cfg.to_dict()["quality_knots"] == [[0.2, 0.5], [0.6, 0.95]]
+    assert cfg.quality(0.0) == 0.5 and cfg.quality(1.0) == 0.95  # held at the ends
+    assert PostprocessConfig().quality(1.3) == 1.0  # uncalibrated: Q clipped to [0, 1]
