@@ -36,7 +36,7 @@ CHECK_SLACK, CHECK_MARGIN = 1.25, 0.02  # tolerance = slack x the deviation wher
 # input as a shape or scale). A graph with any other operator is refused rather than converted wrongly.
 FP16_SAFE_OPS = frozenset({
     "Add", "AveragePool", "BatchNormalization", "Concat", "Conv", "ConvTranspose", "Dropout", "GlobalAveragePool",
-    "Identity", "LeakyRelu", "MaxPool", "Mul", "Relu", "Sigmoid", "Sub", "Tanh",
+    "Identity", "LeakyRelu", "MaxPool", "Mul", "Relu", "Sigmoid", "Split", "Sub", "Tanh",
 })
 
 

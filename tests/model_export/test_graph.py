@@ -96,3 +96,12 @@ def test_int8_of_a_fused_model_runs_the_upsampling_in_int8_and_the_heads_in_floa
     assert {producers[name].name for name in OUTPUT_NAMES} | {producers[split.input[0]].name} <= set(
         manifest.training["int8"]["float_nodes"])
     assert set(output_producers(onnx.load(unet))) == set(manifest.training["int8"]["float_nodes"])
+
+
+def test_fp16_of_a_fused_model_keeps_its_outputs(unet: Path) -> None:
+    optimise_file(unet)
+    rng = np.random.default_rng(4)
+    out, _ = make_variant(unet, "fp16", [rng.random((4, 304, 304), dtype=np.float32)])
+    x = rng.random((1, 4, 304, 304), dtype=np.float32)
+    for ref, got in zip(onnx_predictor(unet)(x), onnx_predictor(out)(x), strict=True):
+        assert float(np.abs(got - ref).max()) <= 0.01 * float(ref.max() - ref.min())
