@@ -5,8 +5,9 @@ The network's Q is a regression target, not a probability: the shipped models pu
 little from it. This command serves a copy of the model folder without any calibration, executes the top grasp of
 each image of a dataset in that image's own settled scene (as `verify` does), fits a monotone map from Q to the
 observed success (isotonic regression, each block's rate shrunk towards one half by one success and one failure,
-so a finite sample never claims certainty), and writes it as `postprocess.quality_knots` into the manifests of
-every model of that mode in --models (the variant and its float32 source, which rank grasps the same). Grasp
+so a finite sample never claims certainty), and writes it as `postprocess.quality_knots` into the manifest of the
+model that served and of its family in --models (its float32 source and that source's variants, which rank grasps
+the same; another architecture of the same mode keeps its own). Grasp
 choice does not change, only the number reported with it. Fit it on images of objects the models were not
 trained on and that are not the test objects (e.g. a training split's val and test subsets); writes
 calibration.json (knots, reliability table before and after) and calibration.png into --out.
@@ -82,12 +83,20 @@ def uncalibrated_copy(models: Path, dest: Path) -> None:
             target.symlink_to(path.resolve())
 
 
-def write_knots(models: Path, mode: str, knots: list[tuple[float, float]], how: dict) -> list[str]:
-    """Record the knots in every manifest of `mode` in the folder; returns the model names written."""
+def family(models: Path, served: str) -> set[str]:
+    """The served model, its float32 source and that source's other variants: the models that rank grasps alike."""
+    manifests = {m["name"]: m for m in (json.loads(p.read_text()) for p in models.glob("*.json")) if "name" in m}
+    root = (manifests.get(served, {}).get("training") or {}).get("source_model") or served
+    return {name for name, m in manifests.items()
+            if name == root or (m.get("training") or {}).get("source_model") == root}
+
+
+def write_knots(models: Path, names: set[str], knots: list[tuple[float, float]], how: dict) -> list[str]:
+    """Record the knots in the manifests of those models; returns the names written."""
     written = []
     for path in sorted(models.glob("*.json")):
         manifest = json.loads(path.read_text())
-        if manifest.get("mode") != mode or "postprocess" not in manifest:
+        if manifest.get("name") not in names or "postprocess" not in manifest:
             continue
         manifest["postprocess"]["quality_knots"] = [list(k) for k in knots]
         manifest.setdefault("evaluation", {})["quality_calibration"] = how
@@ -160,7 +169,8 @@ def run(args: argparse.Namespace) -> int:
            "robust_rate_after": round(float((success * (calibrated > 0.5)).mean()), 4)}
     report = {**how, "knots": knots, "reliability_before": reliability(quality, success),
               "reliability_after": reliability(calibrated, success), "per_image": records}
-    written = [] if args.dry_run else write_knots(args.models, args.mode, knots, how)
+    served = set().union(*(family(args.models, name) for name in how["fitted_on"]))
+    written = [] if args.dry_run else write_knots(args.models, served, knots, how)
     report["written_to"] = written
     (args.out / "calibration.json").write_text(json.dumps(report, indent=1) + "\n")
     plot(report["reliability_before"], report["reliability_after"], knots, args.out / "calibration.png",

@@ -50,15 +50,23 @@ def test_reliability_after_calibration_is_closer_to_the_diagonal():
     assert gap(after) < 0.05 < gap(before)
 
 
-def test_knots_are_written_for_one_mode_only_and_stripped_from_the_copy(tmp_path):
+def test_knots_go_to_the_served_model_and_its_family_only_and_are_stripped_from_the_copy(tmp_path):
     models = tmp_path / "models"
     models.mkdir()
     build_model(models, "tiny_rgbd", "rgbd")
+    build_model(models, "other_rgbd", "rgbd")  # another architecture of the same mode
     build_model(models, "tiny_depth", "depth")
-    written = calibrate.write_knots(models, "rgbd", [(0.1, 0.4), (0.5, 0.9)], {"method": "test"})
-    assert written == ["tiny_rgbd"]
+    variant = json.loads((models / "tiny_rgbd.json").read_text())
+    variant.update(name="tiny_rgbd_int8", training={"variant": "int8", "source_model": "tiny_rgbd"})
+    (models / "tiny_rgbd_int8.json").write_text(json.dumps(variant))
+    assert calibrate.family(models, "tiny_rgbd_int8") == calibrate.family(models, "tiny_rgbd") == {
+        "tiny_rgbd", "tiny_rgbd_int8"}
+    written = calibrate.write_knots(models, {"tiny_rgbd", "tiny_rgbd_int8"}, [(0.1, 0.4), (0.5, 0.9)],
+                                    {"method": "test"})
+    assert written == ["tiny_rgbd", "tiny_rgbd_int8"]
     assert Manifest.load(models / "tiny_rgbd.json").postprocess.quality_knots == ((0.1, 0.4), (0.5, 0.9))
-    assert Manifest.load(models / "tiny_depth.json").postprocess.quality_knots is None
+    for name in ("other_rgbd", "tiny_depth"):
+        assert Manifest.load(models / f"{name}.json").postprocess.quality_knots is None
     copy = tmp_path / "copy"
     calibrate.uncalibrated_copy(models, copy)
     stripped = Manifest.load(copy / "tiny_rgbd.json")
