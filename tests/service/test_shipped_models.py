@@ -74,11 +74,13 @@ def test_default_model_follows_the_channels_sent(client):
     depth, rgb, K, T = box_scene()
     d = {"data": b64png((depth * 1000).astype(np.uint16)), "encoding": "png", "depth_scale": 0.001}
     with_rgb = {"depth": d, "rgb": {"data": b64png(rgb[:, :, ::-1]), "encoding": "png"}, "intrinsics": K}
-    shipped = [Manifest.load(DEFAULT_MODEL_DIR / f"ugnet_{mode}.json") for mode in ("rgbd", "grey_depth", "depth")]
-    best = max(shipped, key=default_rank)  # closed-loop success where recorded, then object-wise accuracy
-    served = client.app.state.registry.by_mode(best.mode)  # the source, or its variant where it earned that here
-    assert served.name in (best.name, f"{best.name}_int8")
-    assert client.post("/grasp", json=with_rgb).json()["model"]["name"] == served.name
+    registry = client.app.state.registry
+    # Each mode is served by its float32 model or by the variant that earned the mode on this CPU; the default is the
+    # best of those by closed-loop success where recorded, then object-wise accuracy (more channels first on a tie).
+    served = [registry.by_mode(mode) for mode in ("rgbd", "grey_depth", "depth")]
+    best = max(served, key=lambda m: default_rank(m.manifest))
+    assert best.name.removesuffix("_int8") in {"ugnet_rgbd", "ugnet_grey_depth", "ugnet_depth"}
+    assert client.post("/grasp", json=with_rgb).json()["model"]["name"] == best.name
     assert client.post("/grasp", json={"depth": d, "intrinsics": K}).json()["model"]["mode"] == "depth"
 
 
