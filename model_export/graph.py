@@ -21,6 +21,8 @@ import numpy as np
 import onnx
 from onnx import helper, numpy_helper
 
+from service.manifest import Manifest, sha256_file
+
 CONV_SHAPE_ATTRIBUTES = ("kernel_shape", "pads", "strides", "dilations", "group", "auto_pad")
 PARITY_TOLERANCE = 1e-5  # float rounding of a different accumulation order, nothing more
 
@@ -136,8 +138,6 @@ def outputs_agree(before: onnx.ModelProto, after: onnx.ModelProto, seed: int = 0
 def optimise_file(onnx_path: str | Path) -> dict[str, Any]:
     """Fuse the output heads of a shipped NAME.onnx in place and give NAME.json the new checksum, after checking
     that the outputs did not change (`PARITY_TOLERANCE`). A graph that has nothing to fuse is left untouched."""
-    from service.manifest import Manifest, sha256_file
-
     onnx_path = Path(onnx_path)
     manifest_path = onnx_path.with_suffix(".json")
     manifest = Manifest.load(manifest_path)

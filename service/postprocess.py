@@ -16,6 +16,7 @@ job (`Crop.model_to_frame`). No FastAPI, onnxruntime or torch here.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import cv2
@@ -55,10 +56,16 @@ class PostprocessConfig:
 
     def quality(self, q: float) -> float:
         """The quality a grasp reports: smoothed Q through the calibration where there is one, in [0, 1]."""
-        if self.quality_knots is not None:
-            raw, calibrated = zip(*self.quality_knots, strict=True)
-            q = float(np.interp(q, raw, calibrated))
-        return float(np.clip(q, 0.0, 1.0))
+        return float(calibrated_quality(q, self.quality_knots))
+
+
+def calibrated_quality(q: float | np.ndarray, knots: Sequence[tuple[float, float]] | None) -> np.ndarray:
+    """Q read through (Q, probability) knots (held at the end values outside them; Q as is without knots),
+    clipped to [0, 1]; elementwise on arrays."""
+    if knots is not None:
+        raw, calibrated = zip(*knots, strict=True)
+        q = np.interp(q, raw, calibrated)
+    return np.clip(q, 0.0, 1.0)
 
 
 @dataclass(frozen=True)

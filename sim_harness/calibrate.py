@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from client import GraspClient
+from service.postprocess import calibrated_quality
 from sim_harness.dataset import image_stem
-from sim_harness.trials import serve
+from sim_harness.trials import TrialConfig, serve
 from sim_harness.verify import split_indices, verify
 
 BINS = (0.0, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 1.0)  # reliability table
@@ -62,11 +63,6 @@ def reliability(quality: np.ndarray, success: np.ndarray) -> list[dict]:
                          "mean_quality": round(float(quality[inside].mean()), 4),
                          "success_rate": round(float(success[inside].mean()), 4)})
     return rows
-
-
-def apply(knots: list[tuple[float, float]], quality: np.ndarray) -> np.ndarray:
-    raw, calibrated = zip(*knots, strict=True)
-    return np.clip(np.interp(quality, raw, calibrated), 0.0, 1.0)
 
 
 def uncalibrated_copy(models: Path, dest: Path) -> None:
@@ -161,12 +157,13 @@ def run(args: argparse.Namespace) -> int:
     quality = np.array([r["quality"] for r in records])
     success = np.array([r["top1"] for r in records], float)
     knots = fit_knots(quality, success)
-    calibrated = apply(knots, quality)
+    calibrated = calibrated_quality(quality, knots)
+    robust = TrialConfig().robust_quality  # the trials' robust rate: success with quality above this
     how = {"method": "isotonic regression of top-1 success on Q, shrunk by (s + 1) / (n + 2)",
            "data": str(args.data), "split": f"{args.split}:{'+'.join(args.subsets)}", "images": len(records),
            "fitted_on": sorted({r["model"] for r in records}), "top1_success": round(float(success.mean()), 4),
-           "robust_rate_before": round(float((success * (quality > 0.5)).mean()), 4),
-           "robust_rate_after": round(float((success * (calibrated > 0.5)).mean()), 4)}
+           "robust_rate_before": round(float((success * (quality > robust)).mean()), 4),
+           "robust_rate_after": round(float((success * (calibrated > robust)).mean()), 4)}
     report = {**how, "knots": knots, "reliability_before": reliability(quality, success),
               "reliability_after": reliability(calibrated, success), "per_image": records}
     served = set().union(*(family(args.models, name) for name in how["fitted_on"]))

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from service.manifest import Manifest
+from service.postprocess import calibrated_quality
 from sim_harness import calibrate
 from sim_harness.__main__ import main
 from tests.tiny_models import build_model
@@ -46,7 +47,7 @@ def test_reliability_after_calibration_is_closer_to_the_diagonal():
         return np.mean([abs(r["mean_quality"] - r["success_rate"]) for r in rows])
 
     before = calibrate.reliability(q, held.astype(float))
-    after = calibrate.reliability(calibrate.apply(knots, q), held.astype(float))
+    after = calibrate.reliability(calibrated_quality(q, knots), held.astype(float))
     assert gap(after) < 0.05 < gap(before)
 
 
@@ -96,8 +97,8 @@ def test_calibrate_fits_on_executed_grasps_and_the_service_reports_calibrated_qu
     assert knots == tuple(tuple(k) for k in report["knots"])
     quality = np.array([r["quality"] for r in report["per_image"]])
     held = np.array([r["top1"] for r in report["per_image"]], float)
-    assert report["robust_rate_after"] == pytest.approx(float((held * (calibrate.apply(knots, quality) > 0.5)).mean()),
-                                                        abs=1e-4)
+    robust_after = float((held * (calibrated_quality(quality, knots) > 0.5)).mean())
+    assert report["robust_rate_after"] == pytest.approx(robust_after, abs=1e-4)
     assert all(0 < p < 1 for _, p in knots)
     # A second fit starts again from the network's own Q (the calibrated manifest is not served to it).
     assert calibrate.run(args) == 0
