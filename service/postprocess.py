@@ -209,12 +209,15 @@ def _leaves_at(profile: np.ndarray, level: float, gap: int) -> float:
     narrower groove or a crease between two parts, so the jaw meets what lies beyond it. Where the line drops off a
     wall, that crossing lies outside the wall by part of the blur the resampled relief gives every edge, so the
     wall is placed where the profile falls to half the height it had just before (`WALL_LOOKBACK_PX`) — never
-    above the pads' level, which is where a sloped side is met.
+    above the pads' level, which is where a sloped side is met. Where that look-back lands below the pads (in a
+    bridged groove before a narrow rim) there is no wall top to read and the crossing itself is the wall.
     """
     end = _first_below(profile, level, gap=gap)
     if end is None:
         return (len(profile) - 1) * CHORD_STEP_PX
     before = max(0, int(end) - int(WALL_LOOKBACK_PX / CHORD_STEP_PX))
+    if profile[before] < level:  # a rim narrower than the look-back, beyond a bridged groove: its wall is the end
+        return end * CHORD_STEP_PX
     wall = _first_below(profile, max(level, float(profile[before]) / 2), before)
     return (end if wall is None else min(end, wall)) * CHORD_STEP_PX
 

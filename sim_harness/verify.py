@@ -4,9 +4,12 @@ The rectangle metric counts a good grasp nobody labelled as a miss; the simulato
 generated dataset (or the first --images), the served model's top 5 grasps for that exact frame are executed with
 the floating gripper in the image's settled scene, rebuilt from its seed (scene generation is deterministic) once
 for all the views of a scene, and restored before each trial. Top-1 success: the best grasp holds; top-5: any of
-the five does. A grasp is executed as the harness executes it: approach along the returned approach axis,
-fingertips `grasp_depth_m` beyond the surface point (never closer to the table than the labelling allows), opened
-to width_m + --opening-margin. Writes verify.json (per image and overall) and prints the rates.
+the five does. Grasps are chosen and executed as the trials choose and execute them (Algorithm 1): the request
+carries the table (z = 0 of the scene's base frame) and the widest opening the gripper leaves after the margin, the
+grasps the service marks invalid (too wide, under the table, no depth) are skipped, and the best valid one is
+"top-1"; approach along the returned approach axis, fingertips `grasp_depth_m` beyond the surface point (never
+closer to the table than the labelling allows), opened to width_m + --opening-margin. Writes verify.json (per image
+and overall) and prints the rates.
 """
 from __future__ import annotations
 
@@ -31,6 +34,7 @@ from sim_harness.scene import SceneConfig, build_scene
 from sim_harness.trials import serve
 
 TOP_K = 5
+TABLE_Z_M = 0.0  # the table top in the scene's world (= base) frame, sim_harness.scene
 
 
 def grasp_pose(g: Grasp, trial: TrialConfig) -> Pose:
@@ -99,19 +103,21 @@ def verify(client: GraspClient, data: Path, indices: list[int], mode: str, margi
             meta = json.loads(Path(f"{stem}meta.json").read_text())
             depth = cv2.imread(f"{stem}d.tiff", cv2.IMREAD_UNCHANGED)
             rgb = None if mode == "depth" else cv2.cvtColor(cv2.imread(f"{stem}r.png"), cv2.COLOR_BGR2RGB)
-            result = client.predict(depth, meta["intrinsics"], meta["T_base_camera"], rgb,
-                                    mode=mode, top_k=TOP_K)
+            result = client.predict(depth, meta["intrinsics"], meta["T_base_camera"], rgb, mode=mode, top_k=TOP_K,
+                                    table_z=TABLE_Z_M, max_width_m=cfg.gripper.max_opening_m - margin_m)
+            grasps = [g for g in result.grasps if g.valid]  # as the trials: the best valid grasp is executed
             cache.load(meta["scene"])
             outcomes = []
-            for g in result.grasps:
+            for g in grasps:
                 outcomes.append(cache.execute(g, margin_m))
                 if outcomes[-1]:
                     break  # top-5 needs one success; the rest would not change it
             records.append({"image": i, "scene": meta["scene"], "height_m": meta["height_m"],
                             "object_ids": meta["object_ids"], "grasps": len(result.grasps),
+                            "invalid": [g.reason for g in result.grasps if not g.valid],
                             "top1": bool(outcomes[:1] and outcomes[0]), "top5": any(outcomes),
-                            "width_m": result.grasps[0].robot.width_m if result.grasps else None,
-                            "quality": result.grasps[0].quality if result.grasps else None,
+                            "width_m": grasps[0].robot.width_m if grasps else None,
+                            "quality": grasps[0].quality if grasps else None,
                             "model": result.model.name})
     finally:
         cache.close()

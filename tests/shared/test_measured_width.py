@@ -95,3 +95,16 @@ def test_a_centre_on_the_table_keeps_the_network_width():
 def test_measuring_needs_the_relief():
     with pytest.raises(ValueError, match="relief"):
         decode_grasps(*peak_maps(150, 150, 0.0, 0.05), POST, px_per_m=PX_PER_M)
+
+
+
+@pytest.mark.parametrize("groove_px", [6.0, 10.0])
+@pytest.mark.parametrize("rim_px", [1.0, 1.5, 3.0])
+def test_a_rim_beyond_a_bridged_groove_ends_the_chord_at_the_rim(groove_px, rim_px):
+    """A rim narrower than the wall look-back: the look-back lands in the groove, below the pads, and the chord
+    ends where the rim does (the wall's interpolation there once divided by ~0 and threw the grasp millions of
+    pixels away)."""
+    left = box_relief((130.0, 150.0), 30.0, 100.0, 0.0)
+    rim = box_relief((145.0 + groove_px + rim_px / 2, 150.0), rim_px, 100.0, 0.0)
+    chord = measure_chord(np.maximum(left, rim), 150, 130, 0.0, 122.0, 0.025, GAP_PX)
+    assert chord.length_px == pytest.approx(30.0 + groove_px + rim_px, abs=1.0)

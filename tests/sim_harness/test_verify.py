@@ -1,0 +1,81 @@
+"""The sim-verified metric chooses grasps as the trials do: the request carries the table and the gripper's widest
+opening, and grasps the service marks invalid are skipped, so top-1 is the grasp Algorithm 1 would execute."""
+import json
+
+import cv2
+import numpy as np
+
+from client.result import parse_result
+from sim_harness import verify as verify_module
+from sim_harness.dataset import image_stem
+
+
+def grasp(u: float, valid: bool, reason: str | None = None, width_m: float = 0.03) -> dict:
+    return {"quality": 0.9, "valid": valid, "reason": reason,
+            "pixel": {"u": u, "v": 240.0, "angle": 0.0, "width_px": 40.0},
+            "camera": {"x": 0.0, "y": 0.0, "z": 0.5},
+            "robot": {"x": 0.0, "y": 0.0, "z": 0.02, "yaw": 0.0, "width_m": width_m,
+                      "quaternion": [1.0, 0.0, 0.0, 0.0], "approach": [0.0, 0.0, -1.0]}}
+
+
+class FakeClient:
+    def __init__(self, grasps: list[dict]) -> None:
+        self.grasps, self.options = grasps, []
+
+    def predict(self, depth, intrinsics, extrinsics=None, rgb=None, **options):
+        self.options.append(options)
+        body = {"grasps": self.grasps, "frame": "base", "timing_ms": {},
+                "model": {"name": "m", "mode": "rgbd", "version": "1", "sha256": "0"}}
+        return parse_result(body, 1.0)
+
+
+class FakeScenes:
+    """Stands in for the settled scene: a grasp holds when its centre is at u = 320."""
+    executed: list[float] = []
+
+    def __init__(self, cfg, seed) -> None:
+        pass
+
+    def load(self, scene_index: int) -> None:
+        pass
+
+    def execute(self, g, margin_m: float) -> bool:
+        FakeScenes.executed.append(g.pixel.u)
+        return g.pixel.u == 320.0
+
+    def close(self) -> None:
+        pass
+
+
+def one_image_dataset(root):
+    config = {"objects": "test", "scene": {"objects_per_scene": [1, 1]}, "gripper": {"max_opening_m": 0.08}}
+    (root / "dataset.json").write_text(json.dumps({"seed": 7, "config": config}))
+    stem = image_stem(root, 0)
+    stem.parent.mkdir(parents=True)
+    cv2.imwrite(f"{stem}d.tiff", np.full((480, 640), 0.5, np.float32))
+    cv2.imwrite(f"{stem}r.png", np.zeros((480, 640, 3), np.uint8))
+    meta = {"intrinsics": {"fx": 500.0, "fy": 500.0, "cx": 320.0, "cy": 240.0}, "T_base_camera": np.eye(4).tolist(),
+            "scene": 0, "height_m": 0.5, "object_ids": ["shapes/box_0"]}
+    (stem.parent / f"{stem.name}meta.json").write_text(json.dumps(meta))
+
+
+def test_invalid_grasps_are_skipped_and_the_request_carries_the_table_and_the_widest_opening(tmp_path, monkeypatch):
+    monkeypatch.setattr(verify_module, "SceneCache", FakeScenes)
+    FakeScenes.executed = []
+    one_image_dataset(tmp_path)
+    client = FakeClient([grasp(100.0, False, "too_wide", 0.09), grasp(320.0, True), grasp(200.0, True)])
+    (record,) = verify_module.verify(client, tmp_path, [0], "rgbd", 0.02)
+    assert FakeScenes.executed == [320.0]  # the invalid first grasp is never executed
+    assert record["top1"] and record["top5"]
+    assert record["invalid"] == ["too_wide"] and record["width_m"] == 0.03
+    (options,) = client.options
+    assert options["table_z"] == 0.0 and abs(options["max_width_m"] - 0.06) < 1e-12
+
+
+def test_an_image_whose_grasps_are_all_invalid_fails(tmp_path, monkeypatch):
+    monkeypatch.setattr(verify_module, "SceneCache", FakeScenes)
+    FakeScenes.executed = []
+    one_image_dataset(tmp_path)
+    (record,) = verify_module.verify(FakeClient([grasp(320.0, False, "below_table")]), tmp_path, [0], "rgbd", 0.02)
+    assert FakeScenes.executed == [] and not record["top1"] and not record["top5"]
+    assert record["quality"] is None
