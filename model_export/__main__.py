@@ -30,6 +30,7 @@ def cmd_train(args: argparse.Namespace) -> None:
         checkpoint_every=args.checkpoint_every, threads=args.threads, workers=args.workers,
         augment=not args.no_augment, input_size=args.input_size, preprocess=args.preprocess,
         crop_fraction=args.crop_fraction, field_of_view_m=args.field_of_view, unlabelled_weight=args.unlabelled_weight,
+        q_target=args.q_target,
         train_crop=args.train_crop, width_weight=args.width_weight,
         bf16=args.bf16, init_from=args.init_from, lr_schedule=args.lr_schedule,
     )
@@ -151,6 +152,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--unlabelled-weight", type=float, default=0.1,
                    help="weight in the Q loss of untested pixels on or near objects (tested and bare-table "
                         "pixels weigh 1; default 0.1)")
+    p.add_argument("--q-target", choices=("any", "mean"), default="any",
+                   help="Q where several tested grasps cover a pixel: 1 if any held (default, the paper's labels) "
+                        "or the share that held (model_export/labels.py)")
     p.add_argument("--train-crop", type=int, default=0,
                    help="train on square windows of this side (a multiple of 16) of the prepared input, mostly "
                         "around positives; validation and inference use the whole input (default 0: whole input)")

@@ -64,7 +64,8 @@ def make_example(sample: GraspSample, mode: str, cfg: PreprocessConfig,
                    objects)
 
 
-def target_maps(example: Example, post: PostprocessConfig, unlabelled_weight: float = 1.0) -> np.ndarray:
+def target_maps(example: Example, post: PostprocessConfig, unlabelled_weight: float = 1.0,
+                q_target: str = "any") -> np.ndarray:
     """[5, S, S] float32 targets in the network's output order (q, cos2, sin2, width) plus the Q loss weight."""
     unit = width_unit(post, example.px_per_m)
     if post.width_max_m is not None and example.widths_m is not None:
@@ -73,7 +74,7 @@ def target_maps(example: Example, post: PostprocessConfig, unlabelled_weight: fl
         widths = [min(r.opening / unit, 1.0) for r in example.rectangles]
     near = object_region(example) if unlabelled_weight != 1.0 else None
     t: Targets = grasp_maps(example.rectangles, widths, example.negatives, example.input.shape[-1], near,
-                            unlabelled_weight)
+                            unlabelled_weight, q_target)
     return np.stack([t.q, t.cos2, t.sin2, t.width, t.weight])
 
 

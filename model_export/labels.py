@@ -24,6 +24,7 @@ import numpy as np
 
 from model_export.grasp import GraspRectangle
 
+Q_TARGETS = ("any", "mean")
 SUBPIXEL_BITS = 4  # fillPoly fixed-point precision: corners are placed to 1/16 px
 
 
@@ -37,30 +38,41 @@ class Targets:
 
 
 def grasp_maps(positives: list[GraspRectangle], widths: list[float], negatives: list[GraspRectangle], size: int,
-               near: np.ndarray | None = None, unlabelled_weight: float = 1.0) -> Targets:
-    """Float32 size x size target maps; `widths[i]` is positive i's width in units of the width map."""
-    q = np.zeros((size, size), np.float32)
-    cos2, sin2, width = np.zeros_like(q), np.zeros_like(q), np.zeros_like(q)
-    tested = np.zeros((size, size), bool)
+               near: np.ndarray | None = None, unlabelled_weight: float = 1.0, q_target: str = "any") -> Targets:
+    """Float32 size x size target maps; `widths[i]` is positive i's width in units of the width map.
+
+    `q_target` says what Q means at a pixel several tested grasps cover: "any" (1 where any of them held: the
+    paper's and GG-CNN's labels) or "mean" (the share of them that held). Under "any" a pixel among failures reads
+    as good as one among successes if one grasp held there; under "mean" it reads lower, and the grasps that held
+    in a neighbourhood where others failed are the ones that fail again under the robot's own errors.
+    """
+    if q_target not in Q_TARGETS:
+        raise ValueError(f"q_target must be one of {Q_TARGETS}, not {q_target!r}")
+    tried = np.zeros((size, size), np.float32)  # tested grasps covering each pixel
+    held = np.zeros_like(tried)  # ... and those of them that held
+    cos2, sin2, width = np.zeros_like(tried), np.zeros_like(tried), np.zeros_like(tried)
     for rectangle in negatives:
-        tested |= polygon_mask(rectangle.middle_third(), size)
+        tried += polygon_mask(rectangle.middle_third(), size)
     nearest = np.full((size, size), np.inf, np.float32)  # squared distance to the centre that labels the pixel
     for rectangle, value in zip(positives, widths, strict=True):
-        rows, cols = np.nonzero(polygon_mask(rectangle.middle_third(), size))
+        mask = polygon_mask(rectangle.middle_third(), size)
+        tried += mask
+        held += mask
+        rows, cols = np.nonzero(mask)
         u, v = rectangle.centre
         distance = (cols - u) ** 2 + (rows - v) ** 2
         closer = distance < nearest[rows, cols]
         rows, cols = rows[closer], cols[closer]
         nearest[rows, cols] = distance[closer]
-        q[rows, cols] = 1.0
         cos2[rows, cols] = math.cos(2 * rectangle.angle)
         sin2[rows, cols] = math.sin(2 * rectangle.angle)
         width[rows, cols] = min(max(value, 0.0), 1.0)
-    tested |= q > 0
+    tested = tried > 0
+    q = (held > 0).astype(np.float32) if q_target == "any" else np.where(tested, held / np.maximum(tried, 1), 0)
     weight = np.ones_like(q)
     uncertain = ~tested if near is None else (~tested & near)
     weight[uncertain] = unlabelled_weight
-    return Targets(q, cos2, sin2, width, weight)
+    return Targets(q.astype(np.float32), cos2, sin2, width, weight)
 
 
 def polygon_mask(rectangle: GraspRectangle, size: int) -> np.ndarray:

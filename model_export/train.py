@@ -67,6 +67,7 @@ class TrainConfig:
     field_of_view_m: float = 0.25  # metric view only
     width_max_m: float = 0.10  # metric view only: the width map is the chord over this
     unlabelled_weight: float = 0.1
+    q_target: str = "any"  # labels.grasp_maps: Q where several tested grasps cover a pixel
     train_crop: int = 0  # train on windows of this side (multiple of 16) of the prepared input; 0: whole input
     width_weight: float = 1.0  # lambda of the width map (the others: 1)
     bf16: bool = False
@@ -100,7 +101,8 @@ def map_losses(outputs: tuple[torch.Tensor, ...], targets: torch.Tensor) -> torc
 
 
 def validate(model: torch.nn.Module, samples: list[GraspSample], mode: str, pre: PreprocessConfig,
-             post: PostprocessConfig, batch_size: int, unlabelled_weight: float = 1.0) -> dict[str, Any]:
+             post: PostprocessConfig, batch_size: int, unlabelled_weight: float = 1.0,
+             q_target: str = "any") -> dict[str, Any]:
     """Loss and rectangle-metric accuracy on un-augmented images."""
     model.eval()
     losses, top1, top5 = [], 0, 0
@@ -109,7 +111,7 @@ def validate(model: torch.nn.Module, samples: list[GraspSample], mode: str, pre:
             examples = [make_example(s, mode, pre, with_objects=unlabelled_weight != 1.0)
                         for s in samples[start:start + batch_size]]
             x = torch.from_numpy(np.stack([e.input for e in examples]))
-            y = torch.from_numpy(np.stack([target_maps(e, post, unlabelled_weight) for e in examples]))
+            y = torch.from_numpy(np.stack([target_maps(e, post, unlabelled_weight, q_target) for e in examples]))
             outputs = model(x)
             losses.append(map_losses(outputs, y).numpy() * len(examples))
             for i, example in enumerate(examples):
@@ -223,7 +225,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         "split": {**split.summary(), "file": str(out / "split.json")},
         "augment": augment.to_dict() if augment else None,
         "loss": f"sum of per-map MSE, lambda = 1 (width {cfg.width_weight}); Q weighted (untested pixels near "
-                f"objects {cfg.unlabelled_weight}), angle and width on positive pixels",
+                f"objects {cfg.unlabelled_weight}), angle and width on positive pixels; Q target: {cfg.q_target}",
         "preprocess": pre.kind, "optimiser": f"Adam lr={cfg.lr} ({cfg.lr_schedule})",
         "batch_size": cfg.batch_size, "train_crop": cfg.train_crop or None,
         "precision": "bf16 autocast" if cfg.bf16 else "fp32", "init_from": cfg.init_from,
@@ -249,7 +251,8 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
                  "complete": progress["step_in_epoch"] in (0, n_batches), "global_step": progress["global_step"],
                  "train_loss": float(mean.sum()),
                  "train_losses": dict(zip(OUTPUT_NAMES, mean.tolist(), strict=True)),
-                 **validate(model, val_samples, cfg.mode, pre, post, cfg.batch_size, cfg.unlabelled_weight),
+                 **validate(model, val_samples, cfg.mode, pre, post, cfg.batch_size, cfg.unlabelled_weight,
+                          cfg.q_target),
                  "seconds": round(time.time() - started, 1)}
         history.append(entry)
         if is_better(entry, best):
@@ -261,7 +264,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
 
     model = model.to(memory_format=torch.channels_last)  # oneDNN's fast layout on CPU: ~1.5x per step with bf16
     dataset = GraspDataset(train_samples, cfg.mode, pre, post, augment, cfg.seed, cfg.unlabelled_weight,
-                           cfg.train_crop)
+                           cfg.train_crop, cfg.q_target)
     model.train()
     loss_weights = torch.tensor([1.0, 1.0, 1.0, cfg.width_weight])
     total_steps = cfg.max_steps or cfg.epochs * math.ceil(len(dataset) / cfg.batch_size)

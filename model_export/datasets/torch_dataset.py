@@ -22,12 +22,13 @@ from service.preprocess import Crop, PreprocessConfig
 class GraspDataset(Dataset):
     def __init__(self, samples: list[GraspSample], mode: str, cfg: PreprocessConfig, post: PostprocessConfig,
                  augment: AugmentConfig | None = None, seed: int = 0, unlabelled_weight: float = 1.0,
-                 train_crop: int = 0) -> None:
+                 train_crop: int = 0, q_target: str = "any") -> None:
         self.samples = samples
         self.mode = mode
         self.cfg = cfg
         self.post = post
         self.unlabelled_weight = unlabelled_weight
+        self.q_target = q_target
         self.train_crop = train_crop
         self.augment = augment
         self.seed = seed
@@ -50,7 +51,7 @@ class GraspDataset(Dataset):
 
         example = make_example(self.samples[index], self.mode, self.cfg, matrix_fn,
                                with_objects=self.unlabelled_weight != 1.0)
-        x, targets = example.input, target_maps(example, self.post, self.unlabelled_weight)
+        x, targets = example.input, target_maps(example, self.post, self.unlabelled_weight, self.q_target)
         if self.train_crop:
             rng = np.random.default_rng([self.seed, self.epoch, index, 1])
             row, col = window_origin(targets[0] > 0.5, self.train_crop, rng)
