@@ -1,7 +1,8 @@
 """Training targets: the four maps the network learns and the weight of each pixel in the Q loss.
 
 Q = 1 on the middle third of each positive rectangle along its opening (paper, GG-CNN) and an explicit 0 on the
-middle third of each tested failure; cos 2phi, sin 2phi and width are painted on the positive pixels only (their
+middle third of each tested failure, or, with `q_target="mean"`, the share of the tested grasps covering a pixel
+that held; cos 2phi, sin 2phi and width are painted on the positive pixels only (their
 losses are taken there alone). The width value is given per rectangle in units of the width map (the chord over
 `width_max_m` for metric models, the opening over `width_scale_px` for paper ones), so target and decoder share
 one scale. Where positives overlap, a pixel takes the angle and width of the grasp whose centre is nearest (ties:

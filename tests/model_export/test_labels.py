@@ -58,3 +58,19 @@ def test_negatives_are_explicit_zeros_and_untested_pixels_near_objects_weigh_les
     assert t.q[90, 90] == 0 and t.weight[90, 90] == 1  # bare table far from any object: a certain zero
     everywhere = grasp_maps([positive], [0.4], [negative], 100, None, unlabelled_weight=0.1)
     assert everywhere.weight[90, 90] == pytest.approx(0.1)  # no mask: every untested pixel is uncertain
+
+
+def test_a_pixel_among_failures_reads_lower_under_the_mean_target_than_one_among_successes():
+    held = GraspRectangle.from_grasp(50, 50, 0.0, 60, 20)
+    failed = [GraspRectangle.from_grasp(50, 50, a, 60, 20) for a in (0.5, 1.0, 1.5)]  # three more tried there
+    alone = GraspRectangle.from_grasp(50, 150, 0.0, 60, 20)  # held, nothing else tried there
+    any_ = grasp_maps([held, alone], [0.3, 0.3], failed, 200)
+    mean = grasp_maps([held, alone], [0.3, 0.3], failed, 200, q_target="mean")
+    assert any_.q[50, 50] == 1 and any_.q[150, 50] == 1  # the paper's labels cannot tell them apart
+    assert mean.q[50, 50] == pytest.approx(0.25) and mean.q[150, 50] == 1  # one of the four held
+    assert np.array_equal(mean.cos2, any_.cos2) and np.array_equal(mean.weight, any_.weight)
+
+
+def test_an_unknown_q_target_is_refused():
+    with pytest.raises(ValueError, match="q_target"):
+        grasp_maps([], [], [], 10, q_target="max")
