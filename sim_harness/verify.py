@@ -9,7 +9,10 @@ carries the table (z = 0 of the scene's base frame) and the widest opening the g
 grasps the service marks invalid (too wide, under the table, no depth) are skipped, and the best valid one is
 "top-1"; approach along the returned approach axis, fingertips `grasp_depth_m` beyond the surface point (never
 closer to the table than the labelling allows), opened to width_m + --opening-margin. Writes verify.json (per image
-and overall) and prints the rates.
+and overall) and prints the rates, with the top-1 success by what the scene's labels say near the executed grasp:
+every grasp tested within `NEIGHBOURHOOD_M` and `NEIGHBOURHOOD_DEG` of it held, some did, none did, or none was
+tested there (a model that fails mostly beside labelled successes is bounded by the labels' own robustness; one
+that fails where nothing was tested is guessing).
 """
 from __future__ import annotations
 
@@ -25,6 +28,7 @@ import numpy as np
 from tqdm import tqdm
 
 from client import Grasp, GraspClient
+from service.postprocess import wrap_angle
 from sim_harness.dataset import GeneratorConfig, image_index, image_stem
 from sim_harness.gripper import Gripper, GripperConfig, tcp_pose
 from sim_harness.labelling import TrialConfig, execute_grasp
@@ -34,7 +38,21 @@ from sim_harness.scene import SceneConfig, build_scene
 from sim_harness.trials import serve
 
 TOP_K = 5
+NEIGHBOURHOOD_M = 0.007  # a labelled grasp is "near" an executed one within this distance across the table ...
+NEIGHBOURHOOD_DEG = 20.0  # ... and this difference of closing direction
+NEIGHBOURHOODS = ("held", "mixed", "failed", "untested")
 TABLE_Z_M = 0.0  # the table top in the scene's world (= base) frame, sim_harness.scene
+
+
+def labelled_neighbourhood(g: Grasp, tested: list[dict]) -> str:
+    """What a scene's tested grasps (`scenes/sceneNNNNN.json`, base frame) say near a grasp: one of NEIGHBOURHOODS."""
+    robot, max_turn = g.robot, math.radians(NEIGHBOURHOOD_DEG)
+    outcomes = [t["success"] for t in tested
+                if math.hypot(t["top_m"][0] - robot.x, t["top_m"][1] - robot.y) < NEIGHBOURHOOD_M
+                and abs(wrap_angle(math.atan2(t["axis"][1], t["axis"][0]) - robot.yaw)) < max_turn]
+    if not outcomes:
+        return "untested"
+    return "held" if all(outcomes) else "failed" if not any(outcomes) else "mixed"
 
 
 def grasp_pose(g: Grasp, trial: TrialConfig) -> Pose:
@@ -97,15 +115,19 @@ def verify(client: GraspClient, data: Path, indices: list[int], mode: str, margi
     cfg, seed = generator_config(data)
     cache = SceneCache(cfg, seed)
     records = []
+    tested: dict[int, list[dict]] = {}  # each scene's labelled grasps, read once
     try:
         for i in tqdm(indices, desc="verify", unit="img"):
             stem = image_stem(data, i)
             meta = json.loads(Path(f"{stem}meta.json").read_text())
+            if meta["scene"] not in tested:
+                tested[meta["scene"]] = json.loads((data / meta["scene_file"]).read_text())["grasps"]
             depth = cv2.imread(f"{stem}d.tiff", cv2.IMREAD_UNCHANGED)
             rgb = None if mode == "depth" else cv2.cvtColor(cv2.imread(f"{stem}r.png"), cv2.COLOR_BGR2RGB)
             result = client.predict(depth, meta["intrinsics"], meta["T_base_camera"], rgb, mode=mode, top_k=TOP_K,
                                     table_z=TABLE_Z_M, max_width_m=cfg.gripper.max_opening_m - margin_m)
             grasps = [g for g in result.grasps if g.valid]  # as the trials: the best valid grasp is executed
+            near = labelled_neighbourhood(grasps[0], tested[meta["scene"]]) if grasps else None
             cache.load(meta["scene"])
             outcomes = []
             for g in grasps:
@@ -118,10 +140,17 @@ def verify(client: GraspClient, data: Path, indices: list[int], mode: str, margi
                             "top1": bool(outcomes[:1] and outcomes[0]), "top5": any(outcomes),
                             "width_m": grasps[0].robot.width_m if grasps else None,
                             "quality": grasps[0].quality if grasps else None,
+                            "neighbourhood": near,
                             "model": result.model.name})
     finally:
         cache.close()
     return records
+
+
+def by_neighbourhood(records: list[dict]) -> dict[str, dict]:
+    """Top-1 success per labelled neighbourhood of the executed grasp (images without a valid grasp left out)."""
+    groups = {name: [r["top1"] for r in records if r["neighbourhood"] == name] for name in NEIGHBOURHOODS}
+    return {name: {"images": len(g), "top1_success": sum(g) / len(g)} for name, g in groups.items() if g}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -154,7 +183,11 @@ def run(args: argparse.Namespace) -> int:
                "top1_success": sum(r["top1"] for r in records) / n, "top5_success": sum(r["top5"] for r in records) / n,
                "data": str(args.data), "split": None if args.split is None else f"{args.split}:{args.subset}",
                "mode": args.mode, "planner": args.serve or args.server}
+    summary["by_neighbourhood"] = by_neighbourhood(records)
     (args.out / "verify.json").write_text(json.dumps({"summary": summary, "per_image": records}, indent=1))
     print(f"sim-verified on {n} images of {summary['scenes']} scenes ({args.mode}): top-1 success "
           f"{summary['top1_success']:.1%}, top-5 {summary['top5_success']:.1%}")
+    groups = summary["by_neighbourhood"].items()
+    print("top-1 by labelled neighbourhood: " + ", ".join(
+        f"{name} {v['images']} images, {v['top1_success']:.1%} held" for name, v in groups))
     return 0

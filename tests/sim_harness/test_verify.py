@@ -1,6 +1,7 @@
 """The sim-verified metric chooses grasps as the trials do: the request carries the table and the gripper's widest
 opening, and grasps the service marks invalid are skipped, so top-1 is the grasp Algorithm 1 would execute."""
 import json
+import math
 
 import cv2
 import numpy as np
@@ -55,8 +56,15 @@ def one_image_dataset(root):
     cv2.imwrite(f"{stem}d.tiff", np.full((480, 640), 0.5, np.float32))
     cv2.imwrite(f"{stem}r.png", np.zeros((480, 640, 3), np.uint8))
     meta = {"intrinsics": {"fx": 500.0, "fy": 500.0, "cx": 320.0, "cy": 240.0}, "T_base_camera": np.eye(4).tolist(),
-            "scene": 0, "height_m": 0.5, "object_ids": ["shapes/box_0"]}
+            "scene": 0, "height_m": 0.5, "object_ids": ["shapes/box_0"], "scene_file": "scenes/scene00000.json"}
     (stem.parent / f"{stem.name}meta.json").write_text(json.dumps(meta))
+    (root / "scenes").mkdir()
+    (root / "scenes" / "scene00000.json").write_text(json.dumps({"grasps": [labelled(0.003, 0.0, True)]}))
+
+
+def labelled(x: float, yaw: float, success: bool) -> dict:
+    """A labelled grasp of a scene file (base frame)."""
+    return {"success": success, "top_m": [x, 0.0, 0.02], "axis": [math.cos(yaw), math.sin(yaw), 0.0]}
 
 
 def test_invalid_grasps_are_skipped_and_the_request_carries_the_table_and_the_widest_opening(tmp_path, monkeypatch):
@@ -68,6 +76,7 @@ def test_invalid_grasps_are_skipped_and_the_request_carries_the_table_and_the_wi
     assert FakeScenes.executed == [320.0]  # the invalid first grasp is never executed
     assert record["top1"] and record["top5"]
     assert record["invalid"] == ["too_wide"] and record["width_m"] == 0.03
+    assert record["neighbourhood"] == "held"  # the scene's one labelled grasp, 3 mm away along the same axis
     (options,) = client.options
     assert options["table_z"] == 0.0 and abs(options["max_width_m"] - 0.06) < 1e-12
 
@@ -78,4 +87,18 @@ def test_an_image_whose_grasps_are_all_invalid_fails(tmp_path, monkeypatch):
     one_image_dataset(tmp_path)
     (record,) = verify_module.verify(FakeClient([grasp(320.0, False, "below_table")]), tmp_path, [0], "rgbd", 0.02)
     assert FakeScenes.executed == [] and not record["top1"] and not record["top5"]
-    assert record["quality"] is None
+    assert record["quality"] is None and record["neighbourhood"] is None
+
+
+def test_the_labelled_neighbourhood_counts_grasps_near_in_place_and_closing_direction():
+    g = parse_result({"grasps": [grasp(320.0, True)], "frame": "base", "timing_ms": {},
+                      "model": {"name": "m", "mode": "rgbd", "version": "1", "sha256": "0"}}, 1.0).grasps[0]
+    assert verify_module.labelled_neighbourhood(g, []) == "untested"
+    assert verify_module.labelled_neighbourhood(g, [labelled(0.02, 0.0, True)]) == "untested"  # 2 cm away
+    assert verify_module.labelled_neighbourhood(g, [labelled(0.0, 1.0, True)]) == "untested"  # closing 57 deg off
+    assert verify_module.labelled_neighbourhood(g, [labelled(0.0, math.pi - 0.1, True)]) == "held"  # same axis
+    assert verify_module.labelled_neighbourhood(g, [labelled(0.0, 0.0, True), labelled(0.004, 0.1, False)]) == "mixed"
+    assert verify_module.labelled_neighbourhood(g, [labelled(-0.005, 0.0, False)]) == "failed"
+    records = [{"top1": ok, "neighbourhood": n} for ok, n in ((True, "held"), (False, "held"), (False, "failed"))]
+    assert verify_module.by_neighbourhood(records) == {"held": {"images": 2, "top1_success": 0.5},
+                                                      "failed": {"images": 1, "top1_success": 0.0}}
