@@ -152,8 +152,8 @@ def run(args: argparse.Namespace) -> int:
     with ExitStack() as stack:
         url = stack.enter_context(serve(str(raw_models), args.out / "service.log"))
         client = stack.enter_context(GraspClient(url, timeout=120.0))
-        records = [r for r in verify(client, args.data, indices, args.mode, args.opening_margin)
-                   if r["quality"] is not None]
+        verified = verify(client, args.data, indices, args.mode, args.opening_margin)
+    records = [r for r in verified if r["quality"] is not None]  # images with no valid grasp have no Q to fit
     quality = np.array([r["quality"] for r in records])
     success = np.array([r["top1"] for r in records], float)
     knots = fit_knots(quality, success)
@@ -161,6 +161,7 @@ def run(args: argparse.Namespace) -> int:
     robust = TrialConfig().robust_quality  # the trials' robust rate: success with quality above this
     how = {"method": "isotonic regression of top-1 success on Q, shrunk by (s + 1) / (n + 2)",
            "data": str(args.data), "split": f"{args.split}:{'+'.join(args.subsets)}", "images": len(records),
+           "images_without_a_valid_grasp": len(verified) - len(records),
            "fitted_on": sorted({r["model"] for r in records}), "top1_success": round(float(success.mean()), 4),
            "robust_rate_before": round(float((success * (quality > robust)).mean()), 4),
            "robust_rate_after": round(float((success * (calibrated > robust)).mean()), 4)}

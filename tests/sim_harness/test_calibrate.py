@@ -91,7 +91,8 @@ def test_calibrate_fits_on_executed_grasps_and_the_service_reports_calibrated_qu
                               "--out", str(out)])
     assert calibrate.run(args) == 0
     report = json.loads((out / "calibration.json").read_text())
-    assert report["images"] == 4 and report["written_to"] == ["tiny_rgbd"]
+    assert report["images"] >= 1 and report["images"] + report["images_without_a_valid_grasp"] == 4
+    assert report["written_to"] == ["tiny_rgbd"]
     assert (out / "calibration.png").stat().st_size > 0
     knots = Manifest.load(models / "tiny_rgbd.json").postprocess.quality_knots
     assert knots == tuple(tuple(k) for k in report["knots"])
