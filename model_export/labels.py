@@ -69,11 +69,11 @@ def grasp_maps(positives: list[GraspRectangle], widths: list[float], negatives: 
         sin2[rows, cols] = math.sin(2 * rectangle.angle)
         width[rows, cols] = min(max(value, 0.0), 1.0)
     tested = tried > 0
-    q = (held > 0).astype(np.float32) if q_target == "any" else np.where(tested, held / np.maximum(tried, 1), 0)
+    q = (held > 0).astype(np.float32) if q_target == "any" else held / np.maximum(tried, np.float32(1))  # 0 untested
     weight = np.ones_like(q)
     uncertain = ~tested if near is None else (~tested & near)
     weight[uncertain] = unlabelled_weight
-    return Targets(q.astype(np.float32), cos2, sin2, width, weight)
+    return Targets(q, cos2, sin2, width, weight)
 
 
 def polygon_mask(rectangle: GraspRectangle, size: int) -> np.ndarray:

@@ -97,7 +97,6 @@ def test_measuring_needs_the_relief():
         decode_grasps(*peak_maps(150, 150, 0.0, 0.05), POST, px_per_m=PX_PER_M)
 
 
-
 @pytest.mark.parametrize("groove_px", [6.0, 10.0])
 @pytest.mark.parametrize("rim_px", [1.0, 1.5, 3.0])
 def test_a_rim_beyond_a_bridged_groove_ends_the_chord_at_the_rim(groove_px, rim_px):
