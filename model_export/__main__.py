@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+from model_export.labels import Q_TARGETS
 from model_export.network import ARCHITECTURES
 from service.manifest import MODES
 
@@ -152,9 +153,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--unlabelled-weight", type=float, default=0.1,
                    help="weight in the Q loss of untested pixels on or near objects (tested and bare-table "
                         "pixels weigh 1; default 0.1)")
-    p.add_argument("--q-target", choices=("any", "mean"), default="any",
-                   help="Q where several tested grasps cover a pixel: 1 if any held (default, the paper's labels) "
-                        "or the share that held (model_export/labels.py)")
+    p.add_argument("--q-target", choices=Q_TARGETS, default="any",
+                   help="Q where several tested grasps cover a pixel: 1 if any held (default, the paper's labels), "
+                        "the share that held, or the best robustness of the positives there (data re-tested by "
+                        "`sim_harness robust-labels`; model_export/labels.py)")
     p.add_argument("--train-crop", type=int, default=0,
                    help="train on square windows of this side (a multiple of 16) of the prepared input, mostly "
                         "around positives; validation and inference use the whole input (default 0: whole input)")

@@ -31,6 +31,7 @@ class Example:
     widths_m: list[float] | None = None  # each positive's jaw opening at contact, when the data has it
     px_per_m: float | None = None  # model pixels per metre at the reference depth (metric view)
     objects: np.ndarray | None = None  # [S, S] bool silhouettes of the objects, when the data has them
+    robust: list[float] | None = None  # each positive's robustness (sim_harness robust-labels), when the data has it
 
 
 def load_frame(sample: GraspSample, mode: str) -> tuple[np.ndarray, np.ndarray | None]:
@@ -61,7 +62,7 @@ def make_example(sample: GraspSample, mode: str, cfg: PreprocessConfig,
     return Example(x, [r.mapped(crop.frame_to_model) for r in positives], crop,
                    [r.mapped(crop.frame_to_model) for r in negatives],
                    None if sample.positive_widths_m is None else list(sample.positive_widths_m), cfg.model_px_per_m,
-                   objects)
+                   objects, None if sample.positive_robust is None else list(sample.positive_robust))
 
 
 def target_maps(example: Example, post: PostprocessConfig, unlabelled_weight: float = 1.0,
@@ -74,7 +75,7 @@ def target_maps(example: Example, post: PostprocessConfig, unlabelled_weight: fl
         widths = [min(r.opening / unit, 1.0) for r in example.rectangles]
     near = object_region(example) if unlabelled_weight != 1.0 else None
     t: Targets = grasp_maps(example.rectangles, widths, example.negatives, example.input.shape[-1], near,
-                            unlabelled_weight, q_target)
+                            unlabelled_weight, q_target, example.robust)
     return np.stack([t.q, t.cos2, t.sin2, t.width, t.weight])
 
 

@@ -91,7 +91,7 @@ def scene_views(scene: int, views_per_scene: int, images: int) -> list[int]:
     return [i for i in range(scene * views_per_scene, (scene + 1) * views_per_scene) if i < images]
 
 
-def _write_json(path: Path, content: dict) -> None:
+def write_json_atomic(path: Path, content: dict) -> None:
     """Atomic: a reader (or a resumed run) never sees half a file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
@@ -203,7 +203,7 @@ class SceneGenerator:
         labels, label_frame = self.label(scene, rng)
         t3 = time.perf_counter()
         grasps = tested_grasps(labels, label_frame)
-        _write_json(scene_path(out, scene_index), {
+        write_json_atomic(scene_path(out, scene_index), {
             "scene": scene_index, "seed": seed, "object_ids": scene.object_ids, "object_set": cfg.objects,
             "label_view": {"intrinsics": label_frame.intrinsics.to_dict(),
                            "T_base_camera": label_frame.T_base_camera.tolist()},
@@ -255,7 +255,7 @@ class SceneGenerator:
             "timing_s": {**timing, "write": timing["write"] + time.perf_counter() - t0},
             "generator_version": GENERATOR_VERSION,
         }
-        _write_json(Path(f"{stem}meta.json"), meta)  # written last: its presence marks a finished image
+        write_json_atomic(Path(f"{stem}meta.json"), meta)  # written last: its presence marks a finished image
         return meta
 
 

@@ -5,7 +5,8 @@ absent, the point cloud `pcdXXXX.txt` (PCD v0.7 ascii), and `pcdXXXXcpos.txt` / 
 (4 "x y" lines per rectangle). Published Cornell puts them in folders 01..10; any folder depth is
 accepted. The generator adds `pcdXXXXmeta.json` ("intrinsics", "T_base_camera", "height_m",
 "object_ids", first = the main object, used for object-wise splits; "positive_width_m", each positive's jaw
-opening at contact in cpos order, the metric width label); its other extras
+opening at contact in cpos order, the metric width label; "positive_robust", where `sim_harness robust-labels`
+has run, each positive's share of perturbed re-tests that held, in cpos order); its other extras
 (`pcdXXXXd_clean.tiff`, `pcdXXXXmask.png`) are not inputs and are ignored by the strict names below.
 """
 from __future__ import annotations
@@ -53,6 +54,10 @@ def load_cornell(root: str | Path) -> list[GraspSample]:
         if widths is not None and len(widths) != len(positives):
             raise DatasetFormatError(f"{meta_path}: positive_width_m has {len(widths)} widths for "
                                      f"{len(positives)} rectangles in {pos_path.name}")
+        robust = meta.get("positive_robust")
+        if robust is not None and len(robust) != len(positives):
+            raise DatasetFormatError(f"{meta_path}: positive_robust has {len(robust)} values for "
+                                     f"{len(positives)} rectangles in {pos_path.name}")
         samples.append(GraspSample(
             image_id=stem.relative_to(root).as_posix(),
             object_id=str(object_ids[0]) if object_ids else None,
@@ -63,6 +68,7 @@ def load_cornell(root: str | Path) -> list[GraspSample]:
             meta=meta,
             depth_reader=reader,
             positive_widths_m=None if widths is None else tuple(float(w) for w in widths),
+            positive_robust=None if robust is None else tuple(float(r) for r in robust),
             mask_path=mask_path if (mask_path := Path(f"{stem}mask.png")).exists() else None,
         ))
     return samples

@@ -32,6 +32,7 @@ class GraspSample:
     negatives: tuple[GraspRectangle, ...] = ()
     meta: dict[str, Any] = field(default_factory=dict)
     positive_widths_m: tuple[float, ...] | None = None  # jaw opening at contact per positive, when the data has it
+    positive_robust: tuple[float, ...] | None = None  # share of each positive's perturbed re-tests that held, if any
     mask_path: Path | None = None  # objects' silhouettes (non-zero), when the data has them
 
     def load_mask(self) -> np.ndarray | None:

@@ -74,3 +74,28 @@ def test_a_pixel_among_failures_reads_lower_under_the_mean_target_than_one_among
 def test_an_unknown_q_target_is_refused():
     with pytest.raises(ValueError, match="q_target"):
         grasp_maps([], [], [], 10, q_target="max")
+
+
+def test_the_robust_target_rates_a_pixel_by_its_most_robust_grasp_and_takes_that_grasps_angle():
+    fragile = GraspRectangle.from_grasp(50, 50, 0.0, 60, 20)  # held once, then failed under perturbation
+    sturdy = GraspRectangle.from_grasp(53.5, 50, 1.0, 60, 20)  # held every time; centred farther from (50, 50)
+    alone = GraspRectangle.from_grasp(50, 150, 0.0, 60, 20)
+    failed = [GraspRectangle.from_grasp(50, 100, 0.0, 60, 20)]
+    t = grasp_maps([fragile, sturdy, alone], [0.3, 0.8, 0.5], failed, 200, q_target="robust",
+                   robust=[1 / 3, 1.0, 2 / 3])
+    assert t.q[50, 50] == pytest.approx(1.0) and t.cos2[50, 50] == pytest.approx(math.cos(2.0))  # sturdy's
+    assert t.width[50, 50] == pytest.approx(0.8)
+    assert t.q[150, 50] == pytest.approx(2 / 3) and t.q[100, 50] == 0  # alone's own share; a failure stays 0
+    fully = grasp_maps([fragile, sturdy, alone], [0.3, 0.8, 0.5], failed, 200, q_target="robust",
+                       robust=[1.0, 1.0, 1.0])
+    any_ = grasp_maps([fragile, sturdy, alone], [0.3, 0.8, 0.5], failed, 200)
+    for name in ("q", "cos2", "sin2", "width", "weight"):  # every grasp robust: the paper's labels
+        assert np.array_equal(getattr(fully, name), getattr(any_, name))
+
+
+def test_the_robust_target_needs_a_robustness_per_positive():
+    r = GraspRectangle.from_grasp(50, 50, 0.0, 60, 20)
+    with pytest.raises(ValueError, match="robust"):
+        grasp_maps([r], [0.3], [], 100, q_target="robust")
+    with pytest.raises(ValueError, match="robust"):
+        grasp_maps([r], [0.3], [], 100, q_target="robust", robust=[1.0, 0.5])
