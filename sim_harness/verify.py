@@ -55,6 +55,19 @@ def labelled_neighbourhood(g: Grasp, tested: list[dict]) -> str:
     return "held" if all(outcomes) else "failed" if not any(outcomes) else "mixed"
 
 
+def nearest_held(g: Grasp, tested: list[dict]) -> dict | None:
+    """The offset of a grasp from the nearest tested grasp that held (distance across the table in mm, closing
+    direction in degrees; nearest by both, in units of the neighbourhood's size): how far the network's miss was."""
+    robot = g.robot
+    offsets = [(math.hypot(t["top_m"][0] - robot.x, t["top_m"][1] - robot.y) * 1000,
+                abs(math.degrees(wrap_angle(math.atan2(t["axis"][1], t["axis"][0]) - robot.yaw))))
+               for t in tested if t["success"]]
+    if not offsets:
+        return None
+    mm, deg = min(offsets, key=lambda o: (o[0] / (NEIGHBOURHOOD_M * 1000)) ** 2 + (o[1] / NEIGHBOURHOOD_DEG) ** 2)
+    return {"mm": round(mm, 2), "deg": round(deg, 2)}
+
+
 def grasp_pose(g: Grasp, trial: TrialConfig) -> Pose:
     """The TCP pose for a returned grasp: fingertips beyond the surface along the approach, above the table."""
     robot = g.robot
@@ -128,6 +141,7 @@ def verify(client: GraspClient, data: Path, indices: list[int], mode: str, margi
                                     table_z=TABLE_Z_M, max_width_m=cfg.gripper.max_opening_m - margin_m)
             grasps = [g for g in result.grasps if g.valid]  # as the trials: the best valid grasp is executed
             near = labelled_neighbourhood(grasps[0], tested[meta["scene"]]) if grasps else None
+            offset = nearest_held(grasps[0], tested[meta["scene"]]) if grasps else None
             cache.load(meta["scene"])
             outcomes = []
             for g in grasps:
@@ -140,7 +154,7 @@ def verify(client: GraspClient, data: Path, indices: list[int], mode: str, margi
                             "top1": bool(outcomes[:1] and outcomes[0]), "top5": any(outcomes),
                             "width_m": grasps[0].robot.width_m if grasps else None,
                             "quality": grasps[0].quality if grasps else None,
-                            "neighbourhood": near,
+                            "neighbourhood": near, "nearest_held": offset,
                             "model": result.model.name})
     finally:
         cache.close()
@@ -151,6 +165,18 @@ def by_neighbourhood(records: list[dict]) -> dict[str, dict]:
     """Top-1 success per labelled neighbourhood of the executed grasp (images without a valid grasp left out)."""
     groups = {name: [r["top1"] for r in records if r["neighbourhood"] == name] for name in NEIGHBOURHOODS}
     return {name: {"images": len(g), "top1_success": sum(g) / len(g)} for name, g in groups.items() if g}
+
+
+def offsets(records: list[dict]) -> dict[str, dict]:
+    """Median offset of the executed top grasp from the nearest labelled success, for top grasps that held and
+    for those that failed (images with a labelled success)."""
+    out = {}
+    for name, outcome in (("held", True), ("failed", False)):
+        found = [r["nearest_held"] for r in records if r["top1"] == outcome and r["nearest_held"]]
+        if found:
+            out[name] = {"images": len(found), "median_mm": float(np.median([o["mm"] for o in found])),
+                         "median_deg": float(np.median([o["deg"] for o in found]))}
+    return out
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -184,10 +210,14 @@ def run(args: argparse.Namespace) -> int:
                "data": str(args.data), "split": None if args.split is None else f"{args.split}:{args.subset}",
                "mode": args.mode, "planner": args.serve or args.server}
     summary["by_neighbourhood"] = by_neighbourhood(records)
+    summary["nearest_held"] = offsets(records)
     (args.out / "verify.json").write_text(json.dumps({"summary": summary, "per_image": records}, indent=1))
     print(f"sim-verified on {n} images of {summary['scenes']} scenes ({args.mode}): top-1 success "
           f"{summary['top1_success']:.1%}, top-5 {summary['top5_success']:.1%}")
     groups = summary["by_neighbourhood"].items()
     print("top-1 by labelled neighbourhood: " + ", ".join(
         f"{name} {v['images']} images, {v['top1_success']:.1%} held" for name, v in groups))
+    print("offset from the nearest labelled success: " + ", ".join(
+        f"top grasps that {name} {v['median_mm']:.1f} mm / {v['median_deg']:.1f} deg (median of {v['images']})"
+        for name, v in summary["nearest_held"].items()))
     return 0

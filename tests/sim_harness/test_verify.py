@@ -102,3 +102,17 @@ def test_the_labelled_neighbourhood_counts_grasps_near_in_place_and_closing_dire
     records = [{"top1": ok, "neighbourhood": n} for ok, n in ((True, "held"), (False, "held"), (False, "failed"))]
     assert verify_module.by_neighbourhood(records) == {"held": {"images": 2, "top1_success": 0.5},
                                                       "failed": {"images": 1, "top1_success": 0.0}}
+
+
+def test_the_offset_is_taken_to_the_nearest_labelled_success_in_place_and_direction():
+    g = parse_result({"grasps": [grasp(320.0, True)], "frame": "base", "timing_ms": {},
+                      "model": {"name": "m", "mode": "rgbd", "version": "1", "sha256": "0"}}, 1.0).grasps[0]
+    assert verify_module.nearest_held(g, [labelled(0.0, 0.0, False)]) is None  # no success to be near
+    far_but_aligned, near_but_turned = labelled(0.006, 0.0, True), labelled(0.001, math.radians(60), True)
+    assert verify_module.nearest_held(g, [near_but_turned, far_but_aligned, labelled(0.0, 0.0, False)]) == {
+        "mm": 6.0, "deg": 0.0}  # (6/7)^2 < (1/7)^2 + (60/20)^2; the failure at the centre does not count
+    records = [{"top1": True, "nearest_held": {"mm": 1.0, "deg": 2.0}},
+               {"top1": True, "nearest_held": {"mm": 3.0, "deg": 4.0}},
+               {"top1": False, "nearest_held": {"mm": 5.0, "deg": 20.0}}, {"top1": False, "nearest_held": None}]
+    assert verify_module.offsets(records) == {"held": {"images": 2, "median_mm": 2.0, "median_deg": 3.0},
+                                             "failed": {"images": 1, "median_mm": 5.0, "median_deg": 20.0}}
