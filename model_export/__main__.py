@@ -29,7 +29,7 @@ def cmd_train(args: argparse.Namespace) -> None:
         arch=args.arch, seed=args.seed, split=args.split, extend_split=args.extend_split, split_kind=args.split_kind,
         layout=args.layout, resume=args.resume, max_steps=args.max_steps, val_every=args.val_every,
         checkpoint_every=args.checkpoint_every, threads=args.threads, workers=args.workers,
-        augment=not args.no_augment, input_size=args.input_size, preprocess=args.preprocess,
+        augment=not args.no_augment, mirror=args.mirror, input_size=args.input_size, preprocess=args.preprocess,
         crop_fraction=args.crop_fraction, field_of_view_m=args.field_of_view, unlabelled_weight=args.unlabelled_weight,
         q_target=args.q_target,
         train_crop=args.train_crop, width_weight=args.width_weight,
@@ -142,6 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=2, help="torch CPU threads")
     p.add_argument("--workers", type=int, default=0, help="data-loading worker processes")
     p.add_argument("--no-augment", action="store_true", help="train without rotation/zoom/shift augmentation")
+    p.add_argument("--mirror", action="store_true", help="the augmentation also mirrors half the frames")
     p.add_argument("--input-size", type=int, default=304, help="network input side, divisible by 16 (paper: 304)")
     p.add_argument("--preprocess", choices=("metric", "paper"), default="metric",
                    help="metric (default: a crop of fixed metres at the scene's depth, relief depth, width in "

@@ -6,7 +6,9 @@ then a shift), so the same matrix warps the depth, the RGB and the rectangle cor
 preprocessing then cuts the usual crop out of the warped frame. Zooming in is the random crop.
 Missing depth stays missing (valid-weighted warp), so the shared inpainting still sees the holes.
 Zoom changes pixels per metre, so metric models train with `METRIC` (rotations, flips of the angle by turning,
-shifts; no zoom): their scale comes from real camera heights and focal lengths instead.
+shifts; no zoom): their scale comes from real camera heights and focal lengths instead. `mirror` also reflects half
+the frames about the crop's vertical axis (before the turn): a mirrored scene is as graspable as the scene, and
+rotations alone never show the network an object's mirror image.
 """
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ class AugmentConfig:
     min_zoom: float = 0.8  # < 1 shows more of the scene, > 1 is a random crop
     max_zoom: float = 1.2
     max_shift_fraction: float = 0.1  # of the crop side, independently in u and v
+    mirror: bool = False  # reflect half the frames (u -> -u about the crop centre) before turning
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -33,10 +36,14 @@ class AugmentConfig:
 METRIC = AugmentConfig(min_zoom=1.0, max_zoom=1.0)
 
 
-def affine_about(centre: tuple[float, float], angle: float, zoom: float, shift: tuple[float, float]) -> np.ndarray:
-    """2x3 matrix: turn by `angle` (counter-clockwise as displayed, so grasp angles grow by it) and
-    scale by `zoom` about `centre`, then shift by (du, dv) pixels."""
+def affine_about(centre: tuple[float, float], angle: float, zoom: float, shift: tuple[float, float],
+                 mirrored: bool = False) -> np.ndarray:
+    """2x3 matrix: reflect u about `centre` (if `mirrored`), turn by `angle` (counter-clockwise as displayed, so
+    grasp angles grow by it) and scale by `zoom` about `centre`, then shift by (du, dv) pixels."""
     matrix = cv2.getRotationMatrix2D(centre, math.degrees(angle), zoom)
+    if mirrored:  # u -> 2 cu - u first: the turn's linear part gets its first column negated
+        matrix[:, 2] += matrix[:, 0] * 2 * centre[0]
+        matrix[:, 0] *= -1
     matrix[:, 2] += shift
     return matrix
 
@@ -46,7 +53,8 @@ def random_affine(rng: np.random.Generator, cfg: AugmentConfig, crop: Crop) -> n
     angle = math.radians(rng.uniform(-cfg.max_rotation_deg, cfg.max_rotation_deg))
     zoom = rng.uniform(cfg.min_zoom, cfg.max_zoom)
     du, dv = rng.uniform(-cfg.max_shift_fraction, cfg.max_shift_fraction, size=2) * crop.size
-    return affine_about(centre, angle, zoom, (du, dv))
+    mirrored = bool(cfg.mirror and rng.random() < 0.5)  # drawn only when asked: unmirrored runs replay exactly
+    return affine_about(centre, angle, zoom, (du, dv), mirrored)
 
 
 def warp_depth(depth_m: np.ndarray, matrix: np.ndarray) -> np.ndarray:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -61,6 +61,7 @@ class TrainConfig:
     threads: int = 2
     workers: int = 0
     augment: bool = True
+    mirror: bool = False  # augmentation also reflects half the frames (model_export.augment)
     input_size: int = 304
     preprocess: str = "metric"  # "metric" (scale-true view, width in metres) or "paper"
     crop_fraction: float = 1.0  # paper view only
@@ -219,7 +220,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
             raise ValueError(f"{cfg.init_from} is a {source['arch']} network, not {cfg.arch}")
         transfer_weights(model, source["model"], source["mode"], cfg.mode)
 
-    augment = (METRIC if pre.kind == "metric" else AugmentConfig()) if cfg.augment else None
+    augment = replace(METRIC if pre.kind == "metric" else AugmentConfig(), mirror=cfg.mirror) if cfg.augment else None
     training_info = {
         "data": str(cfg.data), "dataset": dataset_info(Path(cfg.data)), "images": len(samples),
         "split": {**split.summary(), "file": str(out / "split.json")},

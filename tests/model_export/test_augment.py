@@ -16,10 +16,12 @@ from service.preprocess import PreprocessConfig, choose_crop
 PRE = PreprocessConfig(input_size=128)
 POST = PostprocessConfig()
 AFFINES = [
-    (0.0, 1.0, (0.0, 0.0)),
-    (math.radians(90), 1.0, (0.0, 0.0)),
-    (math.radians(-137), 1.15, (6.0, -4.0)),
-    (math.radians(33), 0.85, (-8.0, 5.0)),
+    (0.0, 1.0, (0.0, 0.0), False),
+    (math.radians(90), 1.0, (0.0, 0.0), False),
+    (math.radians(-137), 1.15, (6.0, -4.0), False),
+    (math.radians(33), 0.85, (-8.0, 5.0), False),
+    (0.0, 1.0, (0.0, 0.0), True),
+    (math.radians(-61), 1.0, (5.0, 3.0), True),
 ]
 
 
@@ -31,11 +33,11 @@ def one_grasp_sample(tmp_path, writers):
     return replace(sample, positives=sample.positives[1:2])
 
 
-@pytest.mark.parametrize("angle, zoom, shift", AFFINES)
-def test_decoding_the_augmented_labels_gives_the_transformed_rectangle(one_grasp_sample, angle, zoom, shift):
+@pytest.mark.parametrize("angle, zoom, shift, mirrored", AFFINES)
+def test_decoding_the_augmented_labels_gives_the_transformed_rectangle(one_grasp_sample, angle, zoom, shift, mirrored):
     crop = choose_crop(np.zeros((120, 160), np.float32), PRE, 474.0)
     centre = (crop.x0 + (crop.size - 1) / 2, crop.y0 + (crop.size - 1) / 2)
-    matrix = affine_about(centre, angle, zoom, shift)
+    matrix = affine_about(centre, angle, zoom, shift, mirrored)
     example = make_example(one_grasp_sample, "rgbd", PRE, lambda c: matrix)
     expected = one_grasp_sample.positives[0].transformed(matrix).mapped(crop.frame_to_model)
     (grasp,) = decode_grasps(*target_maps(example, POST)[:4], POST, top_k=1)
@@ -44,18 +46,19 @@ def test_decoding_the_augmented_labels_gives_the_transformed_rectangle(one_grasp
     assert angle_difference(grasp.angle, expected.angle) < math.radians(2)
     assert grasp.width_px == pytest.approx(expected.opening, abs=1.0)
     original = one_grasp_sample.positives[0]
-    assert angle_difference(expected.angle, original.angle + angle) < 1e-9  # turning the image turns the grasp
+    mirrored_angle = -original.angle if mirrored else original.angle  # a mirror turns the grasp the other way
+    assert angle_difference(expected.angle, mirrored_angle + angle) < 1e-9  # turning the image turns the grasp
     assert expected.opening == pytest.approx(original.opening * zoom * crop.scale)
 
 
-@pytest.mark.parametrize("angle, zoom, shift", AFFINES)
-def test_augmented_depth_and_colour_stay_under_the_transformed_box(tmp_path, writers, angle, zoom, shift):
+@pytest.mark.parametrize("angle, zoom, shift, mirrored", AFFINES)
+def test_augmented_depth_and_colour_stay_under_the_transformed_box(tmp_path, writers, angle, zoom, shift, mirrored):
     scene = writers.box_scene(np.random.default_rng(2))
     writers.write_cornell(tmp_path, 1, seed=2)
     sample = load_dataset(tmp_path)[0]
     crop = choose_crop(np.zeros((120, 160), np.float32), PRE, 474.0)
     centre = (crop.x0 + (crop.size - 1) / 2, crop.y0 + (crop.size - 1) / 2)
-    matrix = affine_about(centre, angle, zoom, shift)
+    matrix = affine_about(centre, angle, zoom, shift, mirrored)
     example = make_example(sample, "rgbd", PRE, lambda c: matrix)
     expected = polygon_mask(scene.box.transformed(matrix).mapped(crop.frame_to_model), PRE.input_size)
     raised = example.input[3] < 0.5  # the box top is nearer than the table: low normalised depth
@@ -73,3 +76,18 @@ def test_random_affines_are_reproducible_and_cover_any_rotation():
     assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
     turns = [math.degrees(math.atan2(-m[1, 0], m[0, 0])) for m in a]
     assert min(turns) < -150 and max(turns) > 150
+
+
+def test_mirroring_reflects_about_half_the_frames_only_when_asked():
+    crop = choose_crop(np.zeros((120, 160), np.float32), PRE, 474.0)
+    centre = (crop.x0 + (crop.size - 1) / 2, crop.y0 + (crop.size - 1) / 2)
+    reflected = affine_about(centre, 0.0, 1.0, (0.0, 0.0), mirrored=True)
+    assert reflected @ np.array([centre[0] - 10, centre[1] + 3, 1]) == pytest.approx([centre[0] + 10, centre[1] + 3])
+    for mirror, low, high in ((False, 0, 0), (True, 80, 120)):
+        cfg = AugmentConfig(mirror=mirror)
+        dets = [np.linalg.det(random_affine(np.random.default_rng([3, i]), cfg, crop)[:, :2]) for i in range(200)]
+        assert low <= sum(d < 0 for d in dets) <= high
+    plain = [random_affine(np.random.default_rng([3, i]), AugmentConfig(), crop) for i in range(20)]
+    flipped = [random_affine(np.random.default_rng([3, i]), AugmentConfig(mirror=True), crop) for i in range(20)]
+    for a, b in zip(plain, flipped, strict=True):  # the same turn, zoom and shift: mirroring only adds a reflection
+        assert np.allclose(np.abs(a[:, :2]), np.abs(b[:, :2]))
