@@ -51,9 +51,9 @@ def robust_shares(cache: SceneCache, grasps: list[dict], retests: int, rng: np.r
         held = 1
         for _ in range(retests):
             cache.physics.restore_state(cache.state)
-            held += execute_grasp(cache.physics, cache.gripper, perturb(executed_pose(g), rng, shift_m, turn_deg),
-                                  g["opening_m"],
-                                  cache.bodies, cache.cfg.trial).success
+            pose = perturb(executed_pose(g), rng, shift_m, turn_deg)
+            held += execute_grasp(cache.physics, cache.gripper, pose, g["opening_m"], cache.bodies,
+                                  cache.cfg.trial).success
         shares.append(round(held / (1 + retests), 4))
     return shares
 

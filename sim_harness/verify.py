@@ -44,24 +44,27 @@ NEIGHBOURHOODS = ("held", "mixed", "failed", "untested")
 TABLE_Z_M = 0.0  # the table top in the scene's world (= base) frame, sim_harness.scene
 
 
+def offset(g: Grasp, t: dict) -> tuple[float, float]:
+    """How far a tested grasp (scene file, base frame) lies from a returned one: millimetres across the table and
+    degrees of closing direction (mod 180)."""
+    robot = g.robot
+    return (math.hypot(t["top_m"][0] - robot.x, t["top_m"][1] - robot.y) * 1000,
+            abs(math.degrees(wrap_angle(math.atan2(t["axis"][1], t["axis"][0]) - robot.yaw))))
+
+
 def labelled_neighbourhood(g: Grasp, tested: list[dict]) -> str:
     """What a scene's tested grasps (`scenes/sceneNNNNN.json`, base frame) say near a grasp: one of NEIGHBOURHOODS."""
-    robot, max_turn = g.robot, math.radians(NEIGHBOURHOOD_DEG)
     outcomes = [t["success"] for t in tested
-                if math.hypot(t["top_m"][0] - robot.x, t["top_m"][1] - robot.y) < NEIGHBOURHOOD_M
-                and abs(wrap_angle(math.atan2(t["axis"][1], t["axis"][0]) - robot.yaw)) < max_turn]
+                if (o := offset(g, t))[0] < NEIGHBOURHOOD_M * 1000 and o[1] < NEIGHBOURHOOD_DEG]
     if not outcomes:
         return "untested"
     return "held" if all(outcomes) else "failed" if not any(outcomes) else "mixed"
 
 
 def nearest_held(g: Grasp, tested: list[dict]) -> dict | None:
-    """The offset of a grasp from the nearest tested grasp that held (distance across the table in mm, closing
-    direction in degrees; nearest by both, in units of the neighbourhood's size): how far the network's miss was."""
-    robot = g.robot
-    offsets = [(math.hypot(t["top_m"][0] - robot.x, t["top_m"][1] - robot.y) * 1000,
-                abs(math.degrees(wrap_angle(math.atan2(t["axis"][1], t["axis"][0]) - robot.yaw))))
-               for t in tested if t["success"]]
+    """The offset of a grasp from the nearest tested grasp that held (nearest by both parts of `offset`, each in
+    units of the neighbourhood's size): how far the network's miss was."""
+    offsets = [offset(g, t) for t in tested if t["success"]]
     if not offsets:
         return None
     mm, deg = min(offsets, key=lambda o: (o[0] / (NEIGHBOURHOOD_M * 1000)) ** 2 + (o[1] / NEIGHBOURHOOD_DEG) ** 2)
