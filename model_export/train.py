@@ -29,7 +29,7 @@ from model_export.augment import METRIC, AugmentConfig
 from model_export.checkpoint import load_checkpoint, save_checkpoint
 from model_export.datasets import load_dataset
 from model_export.datasets.sample import GraspSample
-from model_export.datasets.splits import Split, extend_split, make_split
+from model_export.datasets.splits import Split, extend_split, make_split, training_only
 from model_export.datasets.torch_dataset import GraspDataset
 from model_export.evaluate import score_maps
 from model_export.example import make_example, target_maps
@@ -52,6 +52,7 @@ class TrainConfig:
     seed: int = 0
     split: str | None = None
     extend_split: str | None = None  # an object-wise split of an earlier, smaller generation of the data
+    extra_data: tuple[str, ...] = ()  # more datasets for training only (splits.training_only: no held-out object)
     split_kind: str = "image"
     layout: str = "auto"
     resume: bool = False
@@ -148,6 +149,11 @@ def dataset_info(data: Path) -> dict[str, Any]:
     return {k: v for k, v in content.items() if _is_flat(v) or (isinstance(v, dict) and all(map(_is_flat, v.values())))}
 
 
+def extra_counts(extra_info: list[dict[str, Any]]) -> list[tuple[str, int, int]]:
+    """What must match when a run with extra data resumes: each folder and how many of its images train."""
+    return [(e["data"], e["images"], e["training"]) for e in extra_info]
+
+
 def _is_flat(value: Any) -> bool:
     scalar = (str, int, float, bool, type(None))
     return isinstance(value, scalar) or (isinstance(value, list) and all(isinstance(v, scalar) for v in value))
@@ -200,6 +206,18 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         split = make_split(samples, cfg.split_kind, cfg.seed)
     split.save(out / "split.json")
     train_samples, val_samples = split.select(samples, "train"), split.select(samples, "val")
+    extra_info = []
+    for folder in cfg.extra_data:  # ids keep the folder, so images of two datasets never share one
+        extra = [replace(s, image_id=f"{Path(folder).as_posix()}/{s.image_id}")
+                 for s in load_dataset(folder, cfg.layout)]
+        kept, left_out = training_only(split, samples, extra)
+        train_samples += kept
+        extra_info.append({"data": str(folder), "dataset": dataset_info(Path(folder)), "images": len(extra),
+                           "training": len(kept), "left_out_held_out_objects": len(left_out)})
+    if state is not None and extra_counts(extra_info) != extra_counts(state["training"].get("extra_data", [])):
+        raise ValueError(f"the extra data changed since {last_path} was saved: a resumed run must train on the same "
+                         f"images ({extra_counts(state['training'].get('extra_data', []))} then, "
+                         f"{extra_counts(extra_info)} now)")
     if not train_samples or not val_samples:
         raise ValueError(f"split leaves {len(train_samples)} training and {len(val_samples)} validation images")
 
@@ -224,6 +242,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
     training_info = {
         "data": str(cfg.data), "dataset": dataset_info(Path(cfg.data)), "images": len(samples),
         "split": {**split.summary(), "file": str(out / "split.json")},
+        **({"extra_data": extra_info} if extra_info else {}),
         "augment": augment.to_dict() if augment else None,
         "loss": f"sum of per-map MSE, lambda = 1 (width {cfg.width_weight}); Q weighted (untested pixels near "
                 f"objects {cfg.unlabelled_weight}), angle and width on positive pixels; Q target: {cfg.q_target}",

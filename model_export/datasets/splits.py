@@ -110,3 +110,28 @@ def _share(n: int, fraction: float) -> int:
     if n < 2 or fraction <= 0:
         return 0
     return min(max(1, round(n * fraction)), n - 1)
+
+
+def scene_objects(sample: GraspSample) -> set[str]:
+    """Every object an image shows (the generator's meta lists them all; other layouts name one or none)."""
+    listed = sample.meta.get("object_ids") or []
+    return {str(o) for o in listed} or ({sample.object_id} if sample.object_id else set())
+
+
+def training_only(split: Split, samples: list[GraspSample], extra: list[GraspSample]) -> tuple[list[GraspSample],
+                                                                                              list[GraspSample]]:
+    """The images of another dataset that may join `split`'s training side: (kept, left out).
+
+    An extra image that shows any object of the split's validation or test images is left out, so adding data
+    (e.g. cluttered scenes of the same object pool) never puts a held-out object into training; an image with no
+    object ids cannot be checked and is left out too. The split itself, and so every figure measured on its
+    validation and test images, is unchanged.
+    """
+    by_id = {sample.image_id: sample for sample in samples}
+    held_out = set().union(*(scene_objects(by_id[i]) for subset in ("val", "test") for i in split.ids(subset)
+                             if i in by_id))
+    kept, left_out = [], []
+    for sample in extra:
+        shown = scene_objects(sample)
+        (kept if shown and not shown & held_out else left_out).append(sample)
+    return kept, left_out

@@ -71,3 +71,20 @@ def test_extending_a_split_whose_images_are_gone_or_not_object_wise_fails(sample
         extend_split(Split(kind="object", seed=0, train=["nope"], val=[], test=[]), samples)
     with pytest.raises(ValueError, match="object-wise"):
         extend_split(make_split(samples, "image", seed=0), samples)
+
+
+def test_extra_images_showing_a_held_out_object_never_train(samples):
+    from model_export.datasets.splits import scene_objects, training_only
+
+    split = make_split(samples, "object", seed=0)
+    by_id = {s.image_id: s for s in samples}
+    held_out = {by_id[i].object_id for i in split.val + split.test}
+    trained = {by_id[i].object_id for i in split.train}
+    one_held, one_trained = sorted(held_out)[0], sorted(trained)[0]
+    scenes = [[one_trained, "new1"], ["new2", one_held], ["new3"], [one_held], []]  # clutter: several per image
+    extra = [replace(s, image_id=f"more/{s.image_id}", object_id=(ids or [None])[0], meta={**s.meta, "object_ids": ids})
+             for s, ids in zip(samples, scenes, strict=False)]
+    kept, left_out = training_only(split, samples, extra)
+    assert [scene_objects(s) for s in kept] == [{one_trained, "new1"}, {"new3"}]
+    assert len(left_out) == 3  # a held-out object beside a new one, one alone, and an image naming none
+    assert split == make_split(samples, "object", seed=0)  # the split (and its figures) stay as they were

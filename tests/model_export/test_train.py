@@ -145,3 +145,24 @@ def test_training_on_grown_data_extends_the_earlier_split(tmp_path, writers):
     split = Split.load(tmp_path / "run" / "split.json")
     assert len(split.train + split.val + split.test) == 15
     assert all(set(base.ids(s)) <= set(split.ids(s)) for s in ("train", "val", "test"))
+
+
+def test_extra_data_trains_beside_the_split_and_a_resume_needs_the_same(tmp_path, writers):
+    from dataclasses import replace
+
+    data, more = tmp_path / "data", tmp_path / "more"
+    writers.write_cornell(data, 9, meta=True)
+    writers.write_cornell(more, 6, seed=1, meta=True)
+    for meta_path in sorted(more.rglob("*meta.json"))[:4]:  # four show new objects only, two a held-out one too
+        meta = json.loads(meta_path.read_text())
+        meta_path.write_text(json.dumps({**meta, "object_ids": [f"new_{meta_path.name}"]}))
+    cfg = TrainConfig(data=str(data), mode="depth", out=str(tmp_path / "run"), batch_size=2, input_size=32,
+                      max_steps=1, split_kind="object", extra_data=(str(more),))
+    train(cfg)
+    info = load_checkpoint(tmp_path / "run" / "last.pt")["training"]["extra_data"][0]
+    assert (info["images"], info["training"], info["left_out_held_out_objects"]) == (6, 4, 2)
+    split = json.loads((tmp_path / "run" / "split.json").read_text())
+    assert not any(i.startswith(str(more)) for i in split["train"] + split["val"] + split["test"])
+    writers.write_cornell(more, 8, seed=1, meta=True)  # the extra folder grew: resuming would train on others
+    with pytest.raises(ValueError, match="extra data changed"):
+        train(replace(cfg, resume=True, max_steps=2))
