@@ -35,11 +35,15 @@ class TrialConfig:
     empty_opening_m: float = 0.002  # pads closer than this after closing: nothing between them
 
 
+FAILURES = ("empty", "dropped", "shaken_off")  # closed on nothing, lost while lifting, lost while shaken
+
+
 @dataclass(frozen=True)
 class TrialResult:
     success: bool
     held_body: int  # -1 when nothing was held
     opening_m: float
+    failure: str | None = None  # one of FAILURES when not a success: the stage the grasp was lost in
 
 
 def table_depth(u: float, v: float, intr: Intrinsics, T_base_camera: np.ndarray) -> float:
@@ -69,18 +73,18 @@ def execute_grasp(physics: Physics, gripper: Gripper, tcp: Pose, opening_m: floa
     gripper.move_to(tcp, cfg.descend_s)
     opening = gripper.close(cfg.close_s)
     if opening < cfg.empty_opening_m or not any(any(gripper.touching(b)) for b in bodies):
-        return TrialResult(False, -1, opening)
+        return TrialResult(False, -1, opening, "empty")
     lifted = target + np.array([0.0, 0.0, cfg.lift_m])
     gripper.move_to(Pose(tuple(lifted), tcp.orientation), cfg.lift_s)
     if not any(physics.pose(b).position[2] - start_z[b] > cfg.min_lift_m for b in bodies):
-        return TrialResult(False, -1, gripper.opening())  # dropped while lifting: no need to shake
+        return TrialResult(False, -1, gripper.opening(), "dropped")  # no need to shake
     for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, 0)):
         offset = cfg.shake_m * (dx * R[:, 0] + dy * R[:, 1])
         gripper.move_to(Pose(tuple(lifted + offset), tcp.orientation), cfg.hold_s / 4)
     for b in bodies:
         if physics.pose(b).position[2] - start_z[b] > cfg.min_lift_m and any(gripper.touching(b)):
             return TrialResult(True, b, gripper.opening())
-    return TrialResult(False, -1, gripper.opening())
+    return TrialResult(False, -1, gripper.opening(), "shaken_off")
 
 
 def perturb(tcp: Pose, rng: np.random.Generator, shift_m: float = 0.002, turn_deg: float = 5.0) -> Pose:

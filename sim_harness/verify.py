@@ -31,7 +31,7 @@ from client import Grasp, GraspClient
 from service.postprocess import wrap_angle
 from sim_harness.dataset import GeneratorConfig, image_index, image_stem
 from sim_harness.gripper import Gripper, GripperConfig, tcp_pose
-from sim_harness.labelling import TrialConfig, execute_grasp
+from sim_harness.labelling import FAILURES, TrialConfig, TrialResult, execute_grasp
 from sim_harness.objects import ObjectLoader, TextureBank, object_set
 from sim_harness.physics import Physics, Pose
 from sim_harness.scene import SceneConfig, build_scene
@@ -106,11 +106,22 @@ class SceneCache:
         self.bodies = [o.body for o in self.scene.objects]
         self.scene_index = scene_index
 
-    def execute(self, g: Grasp, margin_m: float) -> bool:
+    def lever_mm(self, g: Grasp) -> float:
+        """How far the closing line of a grasp passes from the centre of mass of the object nearest its centre, in
+        millimetres across the table: gravity's torque about the jaws' axis, which a pad's friction must hold."""
+        self.physics.restore_state(self.state)  # the settled scene, not where the last trial left it
+        centre = np.array([g.robot.x, g.robot.y])
+        closing = np.array([math.cos(g.robot.yaw), math.sin(g.robot.yaw)])
+        masses = [np.array(self.physics.pose(b).position[:2]) for b in self.bodies]  # the base pose is the CoM
+        nearest = min(masses, key=lambda m: float(np.linalg.norm(m - centre)))
+        offset = nearest - centre
+        return float(abs(offset[0] * closing[1] - offset[1] * closing[0]) * 1000)
+
+    def execute(self, g: Grasp, margin_m: float) -> TrialResult:
         self.physics.restore_state(self.state)
         opening = float(np.clip(g.robot.width_m + margin_m, 0.0, self.cfg.gripper.max_opening_m))
         return execute_grasp(self.physics, self.gripper, grasp_pose(g, self.cfg.trial), opening, self.bodies,
-                             self.cfg.trial).success
+                             self.cfg.trial)
 
 
 def generator_config(data: Path) -> tuple[GeneratorConfig, int]:
@@ -146,18 +157,22 @@ def verify(client: GraspClient, data: Path, indices: list[int], mode: str, margi
             near = labelled_neighbourhood(grasps[0], tested[meta["scene"]]) if grasps else None
             offset = nearest_held(grasps[0], tested[meta["scene"]]) if grasps else None
             cache.load(meta["scene"])
-            outcomes = []
+            lever = cache.lever_mm(grasps[0]) if grasps else None
+            results = []
             for g in grasps:
-                outcomes.append(cache.execute(g, margin_m))
-                if outcomes[-1]:
+                results.append(cache.execute(g, margin_m))
+                if results[-1].success:
                     break  # top-5 needs one success; the rest would not change it
+            outcomes = [r.success for r in results]
             records.append({"image": i, "scene": meta["scene"], "height_m": meta["height_m"],
                             "object_ids": meta["object_ids"], "grasps": len(result.grasps),
                             "invalid": [g.reason for g in result.grasps if not g.valid],
                             "top1": bool(outcomes[:1] and outcomes[0]), "top5": any(outcomes),
+                            "top1_failure": results[0].failure if results else "no_valid_grasp",
                             "width_m": grasps[0].robot.width_m if grasps else None,
                             "quality": grasps[0].quality if grasps else None,
                             "neighbourhood": near, "nearest_held": offset,
+                            "lever_mm": None if lever is None else round(lever, 2),
                             "model": result.model.name})
     finally:
         cache.close()
@@ -168,6 +183,12 @@ def by_neighbourhood(records: list[dict]) -> dict[str, dict]:
     """Top-1 success per labelled neighbourhood of the executed grasp (images without a valid grasp left out)."""
     groups = {name: [r["top1"] for r in records if r["neighbourhood"] == name] for name in NEIGHBOURHOODS}
     return {name: {"images": len(g), "top1_success": sum(g) / len(g)} for name, g in groups.items() if g}
+
+
+def failures(records: list[dict]) -> dict[str, int]:
+    """How the top-1 grasps that did not hold were lost (labelling.FAILURES), or that an image had no valid grasp."""
+    lost = [r["top1_failure"] for r in records if not r["top1"]]
+    return {name: lost.count(name) for name in (*FAILURES, "no_valid_grasp") if name in lost}
 
 
 def offsets(records: list[dict]) -> dict[str, dict]:
@@ -214,12 +235,15 @@ def run(args: argparse.Namespace) -> int:
                "mode": args.mode, "planner": args.serve or args.server}
     summary["by_neighbourhood"] = by_neighbourhood(records)
     summary["nearest_held"] = offsets(records)
+    summary["top1_failures"] = failures(records)
     (args.out / "verify.json").write_text(json.dumps({"summary": summary, "per_image": records}, indent=1))
     print(f"sim-verified on {n} images of {summary['scenes']} scenes ({args.mode}): top-1 success "
           f"{summary['top1_success']:.1%}, top-5 {summary['top5_success']:.1%}")
     groups = summary["by_neighbourhood"].items()
     print("top-1 by labelled neighbourhood: " + ", ".join(
         f"{name} {v['images']} images, {v['top1_success']:.1%} held" for name, v in groups))
+    print("top-1 grasps lost: " + (", ".join(f"{name} {n}" for name, n in summary["top1_failures"].items())
+                                   or "none"))
     print("offset from the nearest labelled success: " + ", ".join(
         f"top grasps that {name} {v['median_mm']:.1f} mm / {v['median_deg']:.1f} deg (median of {v['images']})"
         for name, v in summary["nearest_held"].items()))

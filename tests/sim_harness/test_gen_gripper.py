@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from sim_harness.gripper import Gripper, tcp_pose
-from sim_harness.labelling import execute_grasp
+from sim_harness.labelling import FAILURES, execute_grasp
 from sim_harness.physics import Part, Physics, Pose
 
 
@@ -25,10 +25,20 @@ def test_top_down_grasp_lifts_a_box_only_if_it_fits(width_m, holds):
         pose = tcp_pose(np.array([0.0, 0.0, 0.035]), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]))
         result = execute_grasp(physics, gripper, pose, 0.08, [box])
         assert result.success is holds
+        assert (result.failure is None) is holds and (holds or result.failure in FAILURES)
         if holds:
             left, right = (physics.joint_position(gripper.body, j) for j in (0, 1))
             assert abs(left - right) < 0.002  # the gear keeps the fingers mirrored
             assert abs(result.opening_m - width_m) < 0.005
+
+
+def test_a_grasp_beside_the_object_is_lost_as_closing_on_nothing():
+    with Physics() as physics:
+        box, gripper, state = _box_world(physics, 0.04)
+        physics.restore_state(state)
+        pose = tcp_pose(np.array([0.0, 0.12, 0.035]), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]))
+        result = execute_grasp(physics, gripper, pose, 0.08, [box])
+        assert not result.success and result.failure == "empty"
 
 
 def test_restoring_the_state_replays_a_trial_identically():

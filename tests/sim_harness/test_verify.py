@@ -9,6 +9,7 @@ import numpy as np
 from client.result import parse_result
 from sim_harness import verify as verify_module
 from sim_harness.dataset import image_stem
+from sim_harness.labelling import TrialResult
 
 
 def grasp(u: float, valid: bool, reason: str | None = None, width_m: float = 0.03) -> dict:
@@ -40,9 +41,13 @@ class FakeScenes:
     def load(self, scene_index: int) -> None:
         pass
 
-    def execute(self, g, margin_m: float) -> bool:
+    def lever_mm(self, g) -> float:
+        return 5.0
+
+    def execute(self, g, margin_m: float) -> TrialResult:
         FakeScenes.executed.append(g.pixel.u)
-        return g.pixel.u == 320.0
+        held = g.pixel.u == 320.0
+        return TrialResult(held, 1 if held else -1, 0.03, None if held else "dropped")
 
     def close(self) -> None:
         pass
@@ -88,6 +93,18 @@ def test_an_image_whose_grasps_are_all_invalid_fails(tmp_path, monkeypatch):
     (record,) = verify_module.verify(FakeClient([grasp(320.0, False, "below_table")]), tmp_path, [0], "rgbd", 0.02)
     assert FakeScenes.executed == [] and not record["top1"] and not record["top5"]
     assert record["quality"] is None and record["neighbourhood"] is None
+    assert record["top1_failure"] == "no_valid_grasp"
+
+
+def test_a_lost_top_grasp_records_the_stage_it_was_lost_in(tmp_path, monkeypatch):
+    monkeypatch.setattr(verify_module, "SceneCache", FakeScenes)
+    FakeScenes.executed = []
+    one_image_dataset(tmp_path)
+    (record,) = verify_module.verify(FakeClient([grasp(100.0, True), grasp(320.0, True)]), tmp_path, [0], "rgbd", 0.02)
+    assert FakeScenes.executed == [100.0, 320.0] and not record["top1"] and record["top5"]
+    assert record["top1_failure"] == "dropped"  # the first grasp's loss, though the second held
+    held = {"top1": True, "top1_failure": None}
+    assert verify_module.failures([record, held, {**record, "top1_failure": "empty"}]) == {"empty": 1, "dropped": 1}
 
 
 def test_the_labelled_neighbourhood_counts_grasps_near_in_place_and_closing_direction():
