@@ -2,8 +2,8 @@
 
 Follows the project conventions: pinhole deprojection at a robust (median) depth around the centre,
 p_base = T_base_camera @ p_cam, approach = optical axis in the base frame, gripper frame z = approach,
-x = closing axis, y = z x x, quaternion (x, y, z, w) by scipy. The closing axis is sign-flipped so that the
-quaternion and the yaw (wrapped to [-pi/2, pi/2)) describe the same grasp.
+x = closing axis, y = z x x, quaternion (x, y, z, w) as scipy's `Rotation.as_quat` gives it. The closing axis is
+sign-flipped so that the quaternion and the yaw (wrapped to [-pi/2, pi/2)) describe the same grasp.
 
 `metres_per_pixel` is the project's one pixel <-> metre conversion (labels, sampling, oracle and service use it).
 """
@@ -14,7 +14,6 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from service.postprocess import PixelGrasp, wrap_angle
 from service.preprocess import valid_depth_mask
@@ -93,6 +92,24 @@ def closing_axis_camera(angle: float, cam: Pinhole) -> np.ndarray:
     return axis / np.linalg.norm(axis)
 
 
+def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
+    """(x, y, z, w) of a rotation matrix: Shepperd's method from the largest of the trace and the diagonal, as scipy's
+    `Rotation.from_matrix(R).as_quat()` computes it (same signs; tested), without importing scipy for one call."""
+    diagonal = np.diagonal(R)
+    decision = np.append(diagonal, diagonal.sum())
+    quat = np.empty(4)
+    i = int(np.argmax(decision))
+    if i == 3:
+        quat[:] = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1], 1 + decision[3]
+    else:
+        j, k = (i + 1) % 3, (i + 2) % 3
+        quat[i] = 1 - decision[3] + 2 * R[i, i]
+        quat[j] = R[j, i] + R[i, j]
+        quat[k] = R[k, i] + R[i, k]
+        quat[3] = R[k, j] - R[j, k]
+    return quat / np.linalg.norm(quat)
+
+
 def to_robot(grasp: PixelGrasp, z: float, cam: Pinhole, T_base_camera: np.ndarray) -> RobotGrasp:
     """A frame-pixel grasp at depth z (metres) -> position, yaw, width, quaternion and approach in T's frame.
 
@@ -107,7 +124,7 @@ def to_robot(grasp: PixelGrasp, z: float, cam: Pinhole, T_base_camera: np.ndarra
     if abs(yaw_raw - yaw) > 1e-9:
         x_axis = -x_axis  # the same grasp turned by pi, so that the quaternion's x axis points along yaw
     y_axis = np.cross(approach, x_axis)
-    quaternion = Rotation.from_matrix(np.column_stack([x_axis, y_axis, approach])).as_quat()
+    quaternion = quaternion_from_matrix(np.column_stack([x_axis, y_axis, approach]))
     return RobotGrasp(
         camera=p_cam,
         position=R @ p_cam + t,

@@ -240,11 +240,11 @@ def measure_chord(height_m: np.ndarray, row: int, col: int, angle: float, max_le
     level = max(centre - jaw_reach_m, MIN_CHORD_RELIEF_M)
     ax, ay = math.cos(angle), -math.sin(angle)
     steps = np.arange(0.0, max_length_px + CHORD_STEP_PX, CHORD_STEP_PX)
-    ends = []
-    for sign in (1.0, -1.0):
-        lines = [_bilinear(height_m, col + sign * steps * ax - k * ay, row + sign * steps * ay + k * ax)
-                 for k in CHORD_LINES_PX]
-        ends.append(_leaves_at(np.median(lines, axis=0), level, max(1, int(round(pad_gap_px / CHORD_STEP_PX)))))
+    along = np.array([1.0, -1.0])[:, None, None] * steps  # [side, line, step]: both sides' lines in one sampling
+    across = np.array(CHORD_LINES_PX)[None, :, None]
+    profiles = np.median(_bilinear(height_m, col + along * ax - across * ay, row + along * ay + across * ax), axis=1)
+    gap = max(1, int(round(pad_gap_px / CHORD_STEP_PX)))
+    ends = [_leaves_at(profile, level, gap) for profile in profiles]
     return Chord(length_px=ends[0] + ends[1], midpoint_px=(ends[0] - ends[1]) / 2)
 
 

@@ -138,3 +138,12 @@ def test_validity_follows_algorithm_1():
     assert validity(np.array([0.5, 0.0, 0.0]), None, 0.0) == "below_table"
     assert validity(np.array([0.5, 0.0, 0.03]), box, 0.0, width_m=0.09, max_width_m=0.08) == "too_wide"
     assert validity(np.array([0.5, 0.0, 0.03]), box, 0.0, width_m=0.07, max_width_m=0.08) is None
+
+
+def test_quaternion_from_matrix_is_scipys_with_its_signs():
+    from service.geometry import quaternion_from_matrix
+
+    rotations = Rotation.random(500, random_state=3).as_matrix()
+    special = [np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])]
+    for R in [*rotations, *special]:  # every branch: trace largest, and each diagonal entry largest
+        assert np.allclose(quaternion_from_matrix(R), Rotation.from_matrix(R).as_quat(), atol=1e-12)
