@@ -1,5 +1,5 @@
 """The real server: the Dockerfile's exact CMD on a loopback port, called over HTTP; the Dockerfile itself is
-linted with hadolint; and the runtime never imports torch."""
+linted with hadolint; and the runtime never imports torch or scipy."""
 
 from __future__ import annotations
 
@@ -47,11 +47,12 @@ def test_dockerfile_is_slim_non_root_and_checks_health():
     assert dockerfile_cmd() == ["python", "-m", "service", "--host", "0.0.0.0", "--port", "8000"]
 
 
-def test_runtime_does_not_import_torch():
-    code = "import sys, service.app, service.__main__; print('torch' in sys.modules)"
+def test_runtime_does_not_import_torch_or_scipy():
+    """The `serve` extra (the Docker image) has neither: importing the service must not need them."""
+    code = "import sys, service.app, service.__main__; print(sorted({'torch', 'scipy'} & set(sys.modules)))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "False"
+    assert out.stdout.strip() == "[]"
 
 
 def test_cli_help_explains_itself():
