@@ -5,6 +5,7 @@ import math
 
 import cv2
 import numpy as np
+import pytest
 
 from client.result import parse_result
 from sim_harness import verify as verify_module
@@ -133,3 +134,24 @@ def test_the_offset_is_taken_to_the_nearest_labelled_success_in_place_and_direct
                {"top1": False, "nearest_held": {"mm": 5.0, "deg": 20.0}}, {"top1": False, "nearest_held": None}]
     assert verify_module.offsets(records) == {"held": {"images": 2, "median_mm": 2.0, "median_deg": 3.0},
                                              "failed": {"images": 1, "median_mm": 5.0, "median_deg": 20.0}}
+
+
+def test_the_lever_is_the_distance_of_the_nearest_centre_of_mass_from_the_closing_line():
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    from sim_harness.physics import Pose
+
+    class StillWorld:
+        def restore_state(self, state) -> None:
+            pass
+
+        def pose(self, body: int) -> Pose:
+            return Pose(((0.0, 0.0, 0.02), (0.5, 0.0, 0.02))[body], (0.0, 0.0, 0.0, 1.0))
+
+    cache = SimpleNamespace(physics=StillWorld(), state=None, bodies=[0, 1])
+    g = FakeClient([grasp(320.0, True)]).predict(None, None).grasps[0]
+    along = replace(g, robot=replace(g.robot, x=0.03, y=0.01, yaw=0.0))  # closing along x
+    assert verify_module.SceneCache.lever_mm(cache, along) == pytest.approx(10.0)  # 1 cm off the line, not 3 cm
+    across = replace(g, robot=replace(g.robot, x=0.03, y=0.01, yaw=math.pi / 2))
+    assert verify_module.SceneCache.lever_mm(cache, across) == pytest.approx(30.0)  # the far body is not the one
