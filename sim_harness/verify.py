@@ -104,18 +104,16 @@ class SceneCache:
         self.gripper = Gripper(self.physics, self.cfg.gripper)
         self.state = self.physics.save_state()
         self.bodies = [o.body for o in self.scene.objects]
+        self.masses = [np.array(self.physics.pose(b).position[:2]) for b in self.bodies]  # settled; base pose = CoM
         self.scene_index = scene_index
 
     def lever_mm(self, g: Grasp) -> float:
         """How far the closing line of a grasp passes from the centre of mass of the object nearest its centre, in
         millimetres across the table: gravity's torque about the jaws' axis, which a pad's friction must hold."""
-        self.physics.restore_state(self.state)  # the settled scene, not where the last trial left it
         centre = np.array([g.robot.x, g.robot.y])
         closing = np.array([math.cos(g.robot.yaw), math.sin(g.robot.yaw)])
-        masses = [np.array(self.physics.pose(b).position[:2]) for b in self.bodies]  # the base pose is the CoM
-        nearest = min(masses, key=lambda m: float(np.linalg.norm(m - centre)))
-        offset = nearest - centre
-        return float(abs(offset[0] * closing[1] - offset[1] * closing[0]) * 1000)
+        arm = min(self.masses, key=lambda m: float(np.linalg.norm(m - centre))) - centre
+        return float(abs(arm[0] * closing[1] - arm[1] * closing[0]) * 1000)
 
     def execute(self, g: Grasp, margin_m: float) -> TrialResult:
         self.physics.restore_state(self.state)

@@ -140,16 +140,7 @@ def test_the_lever_is_the_distance_of_the_nearest_centre_of_mass_from_the_closin
     from dataclasses import replace
     from types import SimpleNamespace
 
-    from sim_harness.physics import Pose
-
-    class StillWorld:
-        def restore_state(self, state) -> None:
-            pass
-
-        def pose(self, body: int) -> Pose:
-            return Pose(((0.0, 0.0, 0.02), (0.5, 0.0, 0.02))[body], (0.0, 0.0, 0.0, 1.0))
-
-    cache = SimpleNamespace(physics=StillWorld(), state=None, bodies=[0, 1])
+    cache = SimpleNamespace(masses=[np.array([0.0, 0.0]), np.array([0.5, 0.0])])  # two settled centres of mass
     g = FakeClient([grasp(320.0, True)]).predict(None, None).grasps[0]
     along = replace(g, robot=replace(g.robot, x=0.03, y=0.01, yaw=0.0))  # closing along x
     assert verify_module.SceneCache.lever_mm(cache, along) == pytest.approx(10.0)  # 1 cm off the line, not 3 cm
