@@ -94,11 +94,13 @@ def cmd_optimise(args: argparse.Namespace) -> None:
 
     for path in args.onnx:
         result = optimise_file(path)
-        if result["fused_heads"]:
-            print(f"{path}: {result['fused_heads']} output heads fused into one convolution, outputs within "
-                  f"{result['max_abs_diff']:.1e}, sha256 {result['sha256'][:12]}... recorded in its manifest")
+        done = [f"{result[key]} {what}" for key, what in (("fused_heads", "output heads fused into one convolution"),
+                ("channels_last_shuffles", "pixel shuffles made channels-last")) if result[key]]
+        if done:
+            print(f"{path}: {', '.join(done)}; outputs within {result['max_abs_diff']:.1e}, sha256 "
+                  f"{result['sha256'][:12]}... recorded in its manifest")
         else:
-            print(f"{path}: nothing to fuse, left as it was")
+            print(f"{path}: nothing to rewrite")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -211,10 +213,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "(`sim_harness verify --split`)")
     p.set_defaults(func=cmd_export)
 
-    p = sub.add_parser("optimise", help="fuse the output heads of shipped ONNX models in place (exact)",
+    p = sub.add_parser("optimise", help="apply the exact graph rewrites to shipped ONNX models in place",
                        description="Rewrite NAME.onnx so that ONNX Runtime reads the last feature map once for all "
-                                   "four output maps (model_export.graph), check the outputs are unchanged, and "
-                                   "record the new sha256 in NAME.json. New exports are written this way already.")
+                                   "four output maps and runs an int8 graph's pixel shuffles channels-last "
+                                   "(model_export.graph), check the outputs are unchanged, and record the new "
+                                   "sha256 in NAME.json. New exports and int8 variants are written this way already.")
     p.add_argument("--onnx", nargs="+", required=True, type=Path, help="models to rewrite, e.g. service/models/*.onnx")
     p.set_defaults(func=cmd_optimise)
 

@@ -9,6 +9,12 @@
   int8 quantisation runs a Conv in int8 but keeps a ConvTranspose in float (dequantise, up-convolve, quantise
   again), so the rewrite lets the up-sampling run in int8. For float32 the ConvTranspose kernel is as fast, so it
   is applied before quantising only.
+- `channels_last_depth_to_space`: ORT runs an int8 graph channels-last, but DepthToSpace only channels-first, so it
+  puts a transpose on each side of every one and shuffles single bytes in between (about 5 of 38 ms of a U-Net
+  frame on one core). With the producing convolution's output channels put in (dy, dx, c) order, the same shuffle
+  is spelt as to-NHWC, reshape, a transpose that moves whole rows of channels, reshape, back to NCHW: ORT's layout
+  pass cancels the outer transposes against its own, the concatenation with the skip runs channels-last too, and
+  the middle transpose is block copies (about 1 ms). Applied to quantised graphs, where the DepthToSpace is.
 """
 
 from __future__ import annotations
@@ -122,6 +128,112 @@ def upconvs_as_depth_to_space(model: onnx.ModelProto) -> int:
     return len(replaced)
 
 
+def _readers(graph: onnx.GraphProto) -> dict[str, list[onnx.NodeProto | None]]:
+    """Tensor name -> the nodes that read it, and None for a graph output (read by the caller)."""
+    found: dict[str, list[onnx.NodeProto | None]] = {}
+    for node in graph.node:
+        for name in node.input:
+            found.setdefault(name, []).append(node)
+    for output in graph.output:
+        found.setdefault(output.name, []).append(None)
+    return found
+
+
+def _static_dims(model: onnx.ModelProto) -> dict[str, list[int]]:
+    """Tensor name -> its inferred dimensions (0 where one is not a fixed number)."""
+    inferred = onnx.shape_inference.infer_shapes(model)
+    infos = [*inferred.graph.value_info, *inferred.graph.input, *inferred.graph.output]
+    return {v.name: [d.dim_value for d in v.type.tensor_type.shape.dim] for v in infos}
+
+
+def _shuffle_source(node: onnx.NodeProto, producer: dict, consumers: dict) -> tuple[onnx.NodeProto, list] | None:
+    """The Conv that alone feeds a DepthToSpace (directly or through one quantise/dequantise pair), with the nodes
+    in between; None when there is none or its output is read elsewhere too."""
+    between: list[onnx.NodeProto] = []
+    tensor = node.input[0]
+    while True:
+        source = producer.get(tensor)
+        if source is None or len(consumers.get(tensor, [])) != 1:
+            return None
+        if source.op_type == "Conv":  # grouped, its output channels could not be reordered freely
+            return (source, between) if _attributes(source).get("group", 1) == 1 else None
+        if source.op_type not in ("QuantizeLinear", "DequantizeLinear") or len(between) == 2:
+            return None
+        between.append(source)
+        tensor = source.input[0]
+
+
+def _permute_output_channels(conv: onnx.NodeProto, order: np.ndarray, producer: dict, consumers: dict,
+                             weights: dict) -> bool:
+    """Reorder a Conv's output channels: its weight and bias, or the int8 initialisers (values, per-channel scales
+    and zero points) they are dequantised from. False, changing nothing, when one is not a constant or is shared
+    with another node."""
+    arrays, readers = [], {id(conv)}
+    for name in conv.input[1:]:
+        dequantise = producer.get(name)
+        names = [n for n in dequantise.input if n] if dequantise is not None else [name]
+        if dequantise is not None:
+            if dequantise.op_type != "DequantizeLinear":
+                return False
+            readers.add(id(dequantise))
+        if not all(n in weights for n in names):
+            return False
+        arrays += [n for n in names if numpy_helper.to_array(weights[n]).shape[:1] == order.shape]
+    if any(id(reader) not in readers for name in arrays for reader in consumers.get(name, [])):
+        return False
+    for name in dict.fromkeys(arrays):
+        values = numpy_helper.to_array(weights[name])
+        weights[name].CopyFrom(numpy_helper.from_array(np.ascontiguousarray(values[order]), name))
+    return True
+
+
+def channels_last_depth_to_space(model: onnx.ModelProto) -> int:
+    """Every DepthToSpace (CRD) fed by a convolution of constant weights -> that convolution with its channels in
+    (dy, dx, c) order + the channels-last spelling of the shuffle; exact. Between a dequantise and a quantise each
+    step is quantised again with the dequantise's own scale, which is exact, so ORT runs every step on the bytes.
+    Returns how many were rewritten."""
+    graph = model.graph
+    weights = {t.name: t for t in graph.initializer}
+    producer = {name: node for node in graph.node for name in node.output}
+    consumers = _readers(graph)
+    dims = _static_dims(model)
+    replaced: dict[int, list[onnx.NodeProto]] = {}
+    for i, node in enumerate(graph.node):
+        attrs = _attributes(node)
+        shape = dims.get(node.input[0], []) if node.op_type == "DepthToSpace" else []
+        if attrs.get("mode") != b"CRD" or len(shape) != 4 or not all(shape[1:]):
+            continue
+        block, (_, depth, height, width) = attrs["blocksize"], shape
+        channels = depth // (block * block)
+        found = _shuffle_source(node, producer, consumers)
+        order = np.array([c * block * block + d for d in range(block * block) for c in range(channels)])
+        if found is None or not _permute_output_channels(found[0], order, producer, consumers, weights):
+            continue
+        dequantised = found[1][0] if found[1] and found[1][0].op_type == "DequantizeLinear" else None
+        name = f"{node.name}_channels_last"
+        graph.initializer.extend(numpy_helper.from_array(np.array(d, np.int64), f"{name}.shape{k}") for k, d in
+                                 enumerate(([0, height, width, block, block * channels],
+                                            [0, block * height, block * width, channels])))
+        steps = [("Transpose", [], {"perm": [0, 2, 3, 1]}), ("Reshape", [f"{name}.shape0"], {}),
+                 ("Transpose", [], {"perm": [0, 1, 3, 2, 4]}),  # rows of (dx, c) move whole: block copies
+                 ("Reshape", [f"{name}.shape1"], {}), ("Transpose", [], {"perm": [0, 3, 1, 2]})]
+        nodes, x = [], node.input[0]
+        for k, (op, extra, op_attrs) in enumerate(steps):
+            y = node.output[0] if k == len(steps) - 1 else f"{name}_{k}"
+            nodes.append(helper.make_node(op, [x, *extra], [y], name=f"{name}_{op.lower()}{k}", **op_attrs))
+            x = y
+            if dequantised is not None and k < len(steps) - 1:
+                scale = list(dequantised.input[1:])
+                nodes += [helper.make_node("QuantizeLinear", [y, *scale], [f"{y}_q"], name=f"{y}_quantise"),
+                          helper.make_node("DequantizeLinear", [f"{y}_q", *scale], [f"{y}_dq"], name=f"{y}_dequantise")]
+                x = f"{y}_dq"
+        replaced[i] = nodes
+    if replaced:
+        _replace_nodes(graph, replaced)
+        del graph.value_info[:]
+    return len(replaced)
+
+
 def outputs_agree(before: onnx.ModelProto, after: onnx.ModelProto, seed: int = 0) -> float:
     """Largest output difference between two graphs of the same interface on one random frame (0 when equal)."""
     import onnxruntime as ort
@@ -136,8 +248,9 @@ def outputs_agree(before: onnx.ModelProto, after: onnx.ModelProto, seed: int = 0
 
 
 def optimise_file(onnx_path: str | Path) -> dict[str, Any]:
-    """Fuse the output heads of a shipped NAME.onnx in place and give NAME.json the new checksum, after checking
-    that the outputs did not change (`PARITY_TOLERANCE`). A graph that has nothing to fuse is left untouched."""
+    """Apply the exact rewrites that fit a shipped NAME.onnx in place (fused heads; channels-last shuffles of an
+    int8 graph) and give NAME.json the new checksum, after checking that the outputs did not change
+    (`PARITY_TOLERANCE`). A graph that has nothing to rewrite is left untouched."""
     onnx_path = Path(onnx_path)
     manifest_path = onnx_path.with_suffix(".json")
     manifest = Manifest.load(manifest_path)
@@ -145,15 +258,15 @@ def optimise_file(onnx_path: str | Path) -> dict[str, Any]:
     before = onnx.load(str(onnx_path))
     after = onnx.ModelProto()
     after.CopyFrom(before)
-    fused = fuse_output_heads(after)
-    if not fused:
-        return {"model": manifest.name, "fused_heads": 0}
+    done = {"fused_heads": fuse_output_heads(after), "channels_last_shuffles": channels_last_depth_to_space(after)}
+    if not any(done.values()):
+        return {"model": manifest.name, **done}
     onnx.checker.check_model(after)
     diff = outputs_agree(before, after)
     if diff > PARITY_TOLERANCE:
-        raise RuntimeError(f"{onnx_path}: fusing the heads changed the outputs by {diff:.2e}; nothing written")
+        raise RuntimeError(f"{onnx_path}: the rewrite changed the outputs by {diff:.2e}; nothing written")
     onnx.save(after, str(onnx_path))
     sha = sha256_file(onnx_path)
     version = manifest.version.replace(manifest.sha256[:12], sha[:12])
     replace(manifest, sha256=sha, version=version).save(manifest_path)
-    return {"model": manifest.name, "fused_heads": fused, "max_abs_diff": diff, "sha256": sha}
+    return {"model": manifest.name, **done, "max_abs_diff": diff, "sha256": sha}

@@ -25,7 +25,7 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
-from model_export.graph import upconvs_as_depth_to_space
+from model_export.graph import channels_last_depth_to_space, upconvs_as_depth_to_space
 from service.manifest import Manifest, sha256_file
 from service.selfcheck import deviation, save_reference
 
@@ -81,7 +81,8 @@ def quantize_int8(source: str | Path, out: str | Path, inputs: Iterable[np.ndarr
     QDQ are also exact everywhere but ran slower than float32 here.) The graph is first run through ORT's
     quantisation pre-processing (shape inference and fusions), as ORT's documentation asks, so the quantised graph
     has the fused convolutions the runtime executes. Before that the 2x2 up-convolutions are rewritten as 1x1
-    convolutions + DepthToSpace (`model_export.graph`, exact), which int8 runs in int8 instead of in float.
+    convolutions + DepthToSpace (`model_export.graph`, exact), which int8 runs in int8 instead of in float, and
+    after it each DepthToSpace is spelt channels-last, as ORT runs the int8 graph (exact too).
     """
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
@@ -101,10 +102,13 @@ def quantize_int8(source: str | Path, out: str | Path, inputs: Iterable[np.ndarr
             per_channel=per_channel, activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
             nodes_to_exclude=keep_float, calibrate_method=CalibrationMethod.MinMax, reduce_range=True,
         )
+    quantised = onnx.load(str(out))
+    shuffles = channels_last_depth_to_space(quantised)
+    onnx.save(quantised, str(out))
     return {"method": "onnxruntime.quantization.quantize_static", "format": "QDQ", "per_channel": per_channel,
             "activations": "uint8", "weights": "int8", "reduce_range": True, "calibration": "MinMax",
             "calibration_frames": len(inputs), "float_nodes": keep_float,
-            "upconvs_as_depth_to_space": upconvs}
+            "upconvs_as_depth_to_space": upconvs, "channels_last_shuffles": shuffles}
 
 
 def _to_fp16(tensor: TensorProto) -> TensorProto:

@@ -10,7 +10,13 @@ import pytest
 from onnx import helper, numpy_helper
 
 from model_export.evaluate import onnx_predictor
-from model_export.graph import fuse_output_heads, optimise_file, outputs_agree, upconvs_as_depth_to_space
+from model_export.graph import (
+    channels_last_depth_to_space,
+    fuse_output_heads,
+    optimise_file,
+    outputs_agree,
+    upconvs_as_depth_to_space,
+)
 from model_export.quantize import make_variant, output_producers
 from service.manifest import OUTPUT_NAMES, Manifest, sha256_file
 from tests.tiny_models import build_small_unet
@@ -78,7 +84,7 @@ def test_optimise_file_rewrites_in_place_and_records_the_new_checksum(unet: Path
     for want, got in zip(expected, onnx_predictor(unet)(x), strict=True):
         np.testing.assert_allclose(got, want, atol=1e-6)
     manifest_text = unet.with_suffix(".json").read_text()
-    assert optimise_file(unet) == {"model": "small_rgbd", "fused_heads": 0}
+    assert optimise_file(unet) == {"model": "small_rgbd", "fused_heads": 0, "channels_last_shuffles": 0}
     assert unet.with_suffix(".json").read_text() == manifest_text  # a second run changes nothing
     assert json.loads(manifest_text)["evaluation"] == json.loads(json.dumps(old.evaluation))
 
@@ -88,8 +94,9 @@ def test_int8_of_a_fused_model_runs_the_upsampling_in_int8_and_the_heads_in_floa
     rng = np.random.default_rng(2)
     out, manifest = make_variant(unet, "int8", [rng.random((4, 304, 304), dtype=np.float32) for _ in range(2)])
     model = onnx.load(out)
-    assert "ConvTranspose" not in ops(model) and "DepthToSpace" in ops(model)
+    assert "ConvTranspose" not in ops(model) and "DepthToSpace" not in ops(model)
     assert manifest.training["int8"]["upconvs_as_depth_to_space"] == 1
+    assert manifest.training["int8"]["channels_last_shuffles"] == 1
     producers = {o: n for n in model.graph.node for o in n.output}
     split = producers["q"]
     assert split.op_type == "Split" and producers[split.input[0]].op_type == "Conv"  # float: no QDQ between
@@ -105,3 +112,71 @@ def test_fp16_of_a_fused_model_keeps_its_outputs(unet: Path) -> None:
     x = rng.random((1, 4, 304, 304), dtype=np.float32)
     for ref, got in zip(onnx_predictor(unet)(x), onnx_predictor(out)(x), strict=True):
         assert float(np.abs(got - ref).max()) <= 0.01 * float(ref.max() - ref.min())
+
+
+def ort_graph(model: onnx.ModelProto, tmp_path: Path) -> list[str]:
+    """The operators ONNX Runtime runs for a graph, after its own optimisations (layout included)."""
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.optimized_model_filepath = str(tmp_path / "ort_optimised.onnx")
+    ort.InferenceSession(model.SerializeToString(), options, providers=["CPUExecutionProvider"])
+    return ops(onnx.load(options.optimized_model_filepath))
+
+
+@pytest.fixture()
+def int8_with_depth_to_space(unet: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """An int8 variant as quantising made it before its shuffles were spelt channels-last."""
+    optimise_file(unet)
+    monkeypatch.setattr("model_export.quantize.channels_last_depth_to_space", lambda model: 0)
+    rng = np.random.default_rng(5)
+    out, _ = make_variant(unet, "int8", [rng.random((4, 304, 304), dtype=np.float32) for _ in range(2)])
+    assert "DepthToSpace" in ops(onnx.load(out))
+    return out
+
+
+def test_channels_last_shuffles_give_the_same_int8_maps_with_fewer_transposes(int8_with_depth_to_space: Path,
+                                                                            tmp_path: Path) -> None:
+    before = onnx.load(int8_with_depth_to_space)
+    after = onnx.load(int8_with_depth_to_space)
+    assert channels_last_depth_to_space(after) == 1
+    onnx.checker.check_model(after)
+    assert "DepthToSpace" not in ops(after)
+    assert outputs_agree(before, after) == 0.0  # the same bytes, moved differently
+    assert channels_last_depth_to_space(after) == 0
+    ran_before, ran_after = ort_graph(before, tmp_path), ort_graph(after, tmp_path)
+    assert "DepthToSpace" in ran_before and "DepthToSpace" not in ran_after
+    assert ran_after.count("Transpose") < ran_before.count("Transpose")
+
+
+def test_float_depth_to_space_after_a_convolution_is_rewritten_exactly_too(unet: Path) -> None:
+    before = onnx.load(unet)
+    upconvs_as_depth_to_space(before)
+    after = onnx.ModelProto()
+    after.CopyFrom(before)
+    assert channels_last_depth_to_space(after) == 1
+    assert outputs_agree(before, after) <= 1e-6
+
+
+def test_a_shuffle_whose_convolution_is_read_elsewhere_is_left_alone(unet: Path) -> None:
+    model = onnx.load(unet)
+    upconvs_as_depth_to_space(model)
+    shuffle = next(n for n in model.graph.node if n.op_type == "DepthToSpace")
+    model.graph.output.append(helper.make_tensor_value_info(shuffle.input[0], onnx.TensorProto.FLOAT, None))
+    assert channels_last_depth_to_space(model) == 0
+    assert "DepthToSpace" in ops(model)
+
+
+def test_optimise_file_makes_an_int8_variants_shuffles_channels_last_in_place(int8_with_depth_to_space: Path) -> None:
+    path = int8_with_depth_to_space
+    x = np.random.default_rng(6).random((1, 4, 304, 304), dtype=np.float32)
+    expected = onnx_predictor(path)(x)
+    old = Manifest.load(path.with_suffix(".json"))
+    result = optimise_file(path)
+    assert result["channels_last_shuffles"] == 1 and result["fused_heads"] == 0 and result["max_abs_diff"] == 0.0
+    new = Manifest.load(path.with_suffix(".json"))
+    assert new.verify(path.with_suffix(".json")) == path and new.sha256 != old.sha256
+    assert new.evaluation == old.evaluation and new.check == old.check  # exact: every recorded figure stands
+    for want, got in zip(expected, onnx_predictor(path)(x), strict=True):
+        np.testing.assert_array_equal(got, want)
+    assert optimise_file(path) == {"model": new.name, "fused_heads": 0, "channels_last_shuffles": 0}
