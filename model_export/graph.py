@@ -146,9 +146,11 @@ def _static_dims(model: onnx.ModelProto) -> dict[str, list[int]]:
     return {v.name: [d.dim_value for d in v.type.tensor_type.shape.dim] for v in infos}
 
 
-def _shuffle_source(node: onnx.NodeProto, producer: dict, consumers: dict) -> tuple[onnx.NodeProto, list] | None:
-    """The Conv that alone feeds a DepthToSpace (directly or through one quantise/dequantise pair), with the nodes
-    in between; None when there is none or its output is read elsewhere too."""
+def _shuffle_source(node: onnx.NodeProto, producer: dict, consumers: dict
+                    ) -> tuple[onnx.NodeProto, onnx.NodeProto | None] | None:
+    """The Conv that alone feeds a DepthToSpace (directly or through one quantise/dequantise pair), and the
+    dequantise the DepthToSpace reads where there is one; None when there is no such Conv or its output is read
+    elsewhere too."""
     between: list[onnx.NodeProto] = []
     tensor = node.input[0]
     while True:
@@ -156,7 +158,9 @@ def _shuffle_source(node: onnx.NodeProto, producer: dict, consumers: dict) -> tu
         if source is None or len(consumers.get(tensor, [])) != 1:
             return None
         if source.op_type == "Conv":  # grouped, its output channels could not be reordered freely
-            return (source, between) if _attributes(source).get("group", 1) == 1 else None
+            if _attributes(source).get("group", 1) != 1:
+                return None
+            return source, between[0] if between and between[0].op_type == "DequantizeLinear" else None
         if source.op_type not in ("QuantizeLinear", "DequantizeLinear") or len(between) == 2:
             return None
         between.append(source)
@@ -199,17 +203,18 @@ def channels_last_depth_to_space(model: onnx.ModelProto) -> int:
     dims = _static_dims(model)
     replaced: dict[int, list[onnx.NodeProto]] = {}
     for i, node in enumerate(graph.node):
-        attrs = _attributes(node)
-        shape = dims.get(node.input[0], []) if node.op_type == "DepthToSpace" else []
-        if attrs.get("mode") != b"CRD" or len(shape) != 4 or not all(shape[1:]):
+        if node.op_type != "DepthToSpace":
+            continue
+        attrs, shape = _attributes(node), dims.get(node.input[0], [])
+        found = _shuffle_source(node, producer, consumers)
+        if attrs.get("mode") != b"CRD" or len(shape) != 4 or not all(shape[1:]) or found is None:
             continue
         block, (_, depth, height, width) = attrs["blocksize"], shape
         channels = depth // (block * block)
-        found = _shuffle_source(node, producer, consumers)
         order = np.array([c * block * block + d for d in range(block * block) for c in range(channels)])
-        if found is None or not _permute_output_channels(found[0], order, producer, consumers, weights):
+        if not _permute_output_channels(found[0], order, producer, consumers, weights):
             continue
-        dequantised = found[1][0] if found[1] and found[1][0].op_type == "DequantizeLinear" else None
+        scale = list(found[1].input[1:]) if found[1] is not None else None  # the bytes' scale and zero point
         name = f"{node.name}_channels_last"
         graph.initializer.extend(numpy_helper.from_array(np.array(d, np.int64), f"{name}.shape{k}") for k, d in
                                  enumerate(([0, height, width, block, block * channels],
@@ -222,8 +227,7 @@ def channels_last_depth_to_space(model: onnx.ModelProto) -> int:
             y = node.output[0] if k == len(steps) - 1 else f"{name}_{k}"
             nodes.append(helper.make_node(op, [x, *extra], [y], name=f"{name}_{op.lower()}{k}", **op_attrs))
             x = y
-            if dequantised is not None and k < len(steps) - 1:
-                scale = list(dequantised.input[1:])
+            if scale is not None and k < len(steps) - 1:
                 nodes += [helper.make_node("QuantizeLinear", [y, *scale], [f"{y}_q"], name=f"{y}_quantise"),
                           helper.make_node("DequantizeLinear", [f"{y}_q", *scale], [f"{y}_dq"], name=f"{y}_dequantise")]
                 x = f"{y}_dq"
