@@ -9,11 +9,11 @@ import argparse
 import sys
 from types import ModuleType
 
-from sim_harness import calibrate, dataset, replay, robustness, trials, verify, widths
+from sim_harness import calibrate, clutter, dataset, replay, robustness, trials, verify, widths
 
 COMMANDS: dict[str, ModuleType] = {
     "dataset": dataset, "trials": trials, "replay": replay, "verify": verify, "widths": widths,
-    "calibrate": calibrate, "robust-labels": robustness,
+    "calibrate": calibrate, "robust-labels": robustness, "clutter": clutter,
 }
 
 

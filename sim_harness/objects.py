@@ -3,8 +3,9 @@
 A set is a list of `ObjectSpec`s with stable ids ("random_urdfs/023", "shapes/box_7", "toys/mug",
 "myfolder/cup"); the first id of an image names its main object for object-wise splits. The
 random_urdfs objects are split by id: ids ending in 0 are the held-out test objects, reserved for
-closed-loop testing, and never enter the "train" set. Meshes are scaled to a drawn size because at
-their native size (10 x 13 cm for random_urdfs) most do not fit an 8 cm gripper. The "test" set draws each
+closed-loop testing, and never enter the "train" set. The named sets' meshes are scaled to a drawn size because at
+their native size (10 x 13 cm for random_urdfs) most do not fit an 8 cm gripper; a folder of the user's own objects
+keeps their native size unless a size range is given (`object_set(path, resize=...)`). The "test" set draws each
 object's size so that it fits the gripper opened to at most MAX_TEST_CHORD_M (8 cm less the 2 cm opening margin,
 less 5 mm) in the poses it rests in; "test_wide" keeps the 4-10 cm of earlier rounds, some of it too wide for any
 grasp.
@@ -44,12 +45,13 @@ class ObjectSpec:
     urdf: str = ""
     mesh: str = ""
     parts: tuple[Part, ...] = ()
-    size_range_m: tuple[float, float] = (0.04, 0.10)  # largest horizontal extent after scaling (meshes)
+    # largest horizontal extent after scaling (meshes, URDFs); None: loaded at the file's own size
+    size_range_m: tuple[float, float] | None = (0.04, 0.10)
 
 
 @dataclass(frozen=True)
 class Appearance:
-    scale: float
+    scale: float | None  # largest horizontal extent in metres; None: the file's own size
     rgba: tuple[float, float, float, float]
     texture: int  # index into the texture bank, -1 for plain colour
     mass_kg: float
@@ -207,20 +209,35 @@ def toys() -> list[ObjectSpec]:
     return specs + [ObjectSpec(f"toys/{k}", mesh=str(DATA / v)) for k, v in TOY_MESHES.items()]
 
 
-def folder(path: str) -> list[ObjectSpec]:
-    """Every URDF under `path` (recursively); if it has none, every OBJ mesh."""
+def folder(path: str, size_range_m: tuple[float, float] | None = None) -> list[ObjectSpec]:
+    """Every URDF under `path` (recursively); if it has none, every OBJ mesh. At their own size unless
+    `size_range_m` gives the range their largest horizontal extent is drawn from: a user's objects are usually
+    modelled at the size they are meant to have."""
     root = Path(path)
     urdfs = sorted(root.rglob("*.urdf"))
     if urdfs:
-        return [ObjectSpec(f"{root.name}/{u.stem}", urdf=str(u)) for u in urdfs]
+        return [ObjectSpec(f"{root.name}/{u.stem}", urdf=str(u), size_range_m=size_range_m) for u in urdfs]
     meshes = sorted(root.rglob("*.obj"))
     if not meshes:
         raise FileNotFoundError(f"no .urdf or .obj files under {path}")
-    return [ObjectSpec(f"{root.name}/{m.stem}", mesh=str(m)) for m in meshes]
+    return [ObjectSpec(f"{root.name}/{m.stem}", mesh=str(m), size_range_m=size_range_m) for m in meshes]
 
 
-def object_set(name: str) -> list[ObjectSpec]:
-    """A named set (see SET_NAMES) or a folder path. "train" never holds random_urdfs test ids."""
+def object_set(name: str, resize: tuple[float, float] | None = None) -> list[ObjectSpec]:
+    """A named set (see SET_NAMES) or a folder path. "train" never holds random_urdfs test ids.
+
+    `resize` (metres): draw every mesh and URDF object's largest horizontal extent from this range instead of the
+    set's own sizes (procedural shapes keep theirs). Without it a folder keeps its objects' native size.
+    """
+    if Path(name).is_dir() and name not in SET_NAMES:
+        return folder(name, resize)
+    specs = _named_set(name)
+    if resize is None:
+        return specs
+    return [replace(s, size_range_m=tuple(resize)) if s.mesh or s.urdf else s for s in specs]
+
+
+def _named_set(name: str) -> list[ObjectSpec]:
     if name == "train":
         return random_urdfs(test=False) + procedural_shapes() + toys()
     if name == "test":
@@ -235,8 +252,6 @@ def object_set(name: str) -> list[ObjectSpec]:
         return procedural_shapes()
     if name == "toys":
         return toys()
-    if Path(name).is_dir():
-        return folder(name)
     raise ValueError(f"unknown object set {name!r}: use one of {SET_NAMES} or a folder of URDF/OBJ files")
 
 
@@ -298,7 +313,8 @@ def random_appearance(spec: ObjectSpec, rng: np.random.Generator, texture_count:
     rgba = (*colorsys.hsv_to_rgb(h, s, v), 1.0)
     textured = rng.random() < texture_probability and texture_count > 0
     texture = int(rng.integers(texture_count)) if textured else -1
-    return Appearance(scale=float(rng.uniform(*spec.size_range_m)), rgba=rgba, texture=texture,
+    scale = None if spec.size_range_m is None else float(rng.uniform(*spec.size_range_m))
+    return Appearance(scale=scale, rgba=rgba, texture=texture,
                       mass_kg=float(rng.uniform(0.05, 0.3)), friction=float(rng.uniform(0.7, 1.0)))
 
 
@@ -334,11 +350,13 @@ class ObjectLoader:
 
     def load(self, physics: Physics, spec: ObjectSpec, pose: Pose, appearance: Appearance,
              textures: list[int]) -> LoadedObject:
-        """Procedural parts keep their size; meshes get `appearance.scale` as largest horizontal extent."""
+        """Procedural parts keep their size; meshes and URDFs get `appearance.scale` as largest horizontal extent
+        (None: their own size)."""
+        if spec.urdf or spec.mesh:
+            scale = 1.0 if appearance.scale is None else appearance.scale / self._native(spec)
         if spec.urdf:
-            body = physics.load_urdf(spec.urdf, pose, scale=appearance.scale / self._native(spec))
+            body = physics.load_urdf(spec.urdf, pose, scale=scale)
         elif spec.mesh:
-            scale = appearance.scale / self._native(spec)
             hull = simplified_hull(spec.mesh) * scale
             centre = tuple(-hull.mean(0))  # body frame at the hull's centre, near the centre of mass
             collision = Part("mesh", vertices=tuple(map(tuple, hull)), position=centre)

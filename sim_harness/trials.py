@@ -125,9 +125,11 @@ class TrialRunner:
     def close(self) -> None:
         self.physics.close()
 
-    def _predict(self, robot: Robot, body: int, T_world_camera: np.ndarray, table_z: float,
-                 rng: np.random.Generator) -> tuple[GraspResult, Any, list[str]]:
-        """Algorithm 1's capture-predict loop; returns the last result, the accepted grasp (or None), rejections."""
+    def predict(self, robot: Robot, body: int, T_world_camera: np.ndarray, table_z: float,
+                rng: np.random.Generator) -> tuple[GraspResult, Any, list[str]]:
+        """Algorithm 1's capture-predict loop; returns the last result, the accepted grasp (or None), rejections.
+
+        `body` is only read by the oracle planner, which plans on it from the simulator's ground truth."""
         T_base_camera = np.linalg.inv(robot.base.matrix()) @ T_world_camera
         rejected: list[str] = []
         for _ in range(self.cfg.max_predictions):
@@ -172,7 +174,7 @@ class TrialRunner:
         start_pose = physics.pose(obj.body)
         table_z = table_z_in_base(robot)
         T_world_camera = look_at_pose(np.zeros(3), height_m)
-        result, accepted, rejected = self._predict(robot, obj.body, T_world_camera, table_z, rng)
+        result, accepted, rejected = self.predict(robot, obj.body, T_world_camera, table_z, rng)
         record: dict[str, Any] = {
             "trial": trial_key(cfg.mode, cfg.robot, height_m, index), "height_m": height_m, "index": index,
             "seed": seed, "mode": cfg.mode, "robot": cfg.robot, "object": spec.object_id,
@@ -299,6 +301,13 @@ def serve(model_dir: str, log_path: Path, ready_timeout_s: float = 120.0) -> Ite
                 proc.wait()
 
 
+def add_resize_argument(parser: argparse.ArgumentParser) -> None:
+    """`--resize LO HI`, shared by the commands that take `--objects`."""
+    parser.add_argument("--resize", type=float, nargs=2, metavar=("LO_M", "HI_M"),
+                        help="draw each mesh or URDF object's largest horizontal extent from [LO_M, HI_M] metres "
+                             "(default: a folder keeps its objects' native size, named sets their own sizes)")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of `python -m sim_harness trials`."""
     planner = parser.add_mutually_exclusive_group(required=True)
@@ -309,7 +318,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                          help="plan from the object's true shape (no model): checks robot, frames and client")
     parser.add_argument("--objects", default="test",
                         help="object set: test (random_urdfs ids ending in 0, never trained on; default), shapes, "
-                             "toys, random_urdfs_train, or a folder of URDF/OBJ files")
+                             "toys, random_urdfs_train, or a folder of URDF/OBJ files (kept at their native size)")
+    add_resize_argument(parser)
     parser.add_argument("--heights", type=float, nargs="+", default=list(PAPER_HEIGHTS_M),
                         help="camera heights above the table in metres (default: the paper's 0.35 0.45 0.55)")
     parser.add_argument("--trials", type=int, default=10, help="trials per height (default 10)")
@@ -339,7 +349,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = TrialConfig(heights_m=tuple(args.heights), trials_per_height=args.trials, mode=args.mode,
                       robot=args.robot, seed=args.seed, max_predictions=args.max_predictions,
                       top_k=args.top_k)
-    specs = object_set(args.objects)
+    specs = object_set(args.objects, args.resize)
     args.out.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:
         oracle = stack.enter_context(OracleService()) if args.oracle else None
@@ -349,7 +359,8 @@ def run(args: argparse.Namespace) -> int:
             url = oracle.url if oracle is not None else args.server
         client = stack.enter_context(GraspClient(url, timeout=args.timeout, wire=args.wire))
         records = run_trials(client, specs, cfg, args.out, oracle, args.snapshots, args.gui)
-    config = {**asdict(cfg), "objects": args.objects, "planner": "oracle" if args.oracle else args.serve or args.server}
+    config = {**asdict(cfg), "objects": args.objects, "resize_m": args.resize,
+              "planner": "oracle" if args.oracle else args.serve or args.server}
     summary = write_report(records, args.out, config)
     if args.record and args.serve:
         print("closed-loop figures recorded in", record_in_manifests(summary, Path(args.serve), args.objects))

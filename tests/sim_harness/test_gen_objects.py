@@ -43,7 +43,7 @@ def test_a_folder_of_meshes_is_an_object_set(tmp_path):
     corners = [(x, y, z) for x in (0, 1) for y in (0, 1) for z in (0, 1)]
     (folder / "unit.obj").write_text("".join(f"v {x} {y} {z}\n" for x, y, z in corners) + "f 1 2 3\n")
     specs = object_set(str(folder))
-    assert specs == [ObjectSpec("cubes/unit", mesh=str(folder / "unit.obj"))]
+    assert specs == [ObjectSpec("cubes/unit", mesh=str(folder / "unit.obj"), size_range_m=None)]  # native size
 
 
 def test_the_adversarial_set_is_seeded_and_never_trained_on():
