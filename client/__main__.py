@@ -1,4 +1,9 @@
-"""`python -m client predict`: send one saved frame to the service and print its grasps as JSON."""
+"""`python -m client`: send frames to the grasp service.
+
+`predict` sends one saved frame and prints its grasps as JSON; `bag` replays a ROS 1 / ROS 2 recording through the
+service and writes its grasps as JSON lines and a ROS 2 bag (the `ros` extra); `ros1` and `ros2` run a node that
+answers a live camera's topics with grasp poses (docs/ros.md).
+"""
 
 from __future__ import annotations
 
@@ -11,6 +16,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from client import bag
+from client import ros_messages as rm
 from client.encoding import DEPTH_ENCODINGS
 from client.errors import GraspClientError, GraspServiceError
 from client.grasp_client import GraspClient
@@ -45,18 +52,26 @@ def read_rgb(path: Path) -> np.ndarray:
     return bgr[:, :, ::-1].copy()
 
 
+def request_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The contract's options from the command line (None = the service's default)."""
+    return {"top_k": args.top_k, "mode": args.mode, "min_quality": args.min_quality, "table_z": args.table_z,
+            "max_width_m": args.max_width}
+
+
+def make_client(args: argparse.Namespace) -> GraspClient:
+    return GraspClient(args.server, timeout=args.timeout, retry=RetryPolicy(retries=args.retries),
+                       wire="json" if args.json else "multipart", depth_encoding=args.depth_encoding,
+                       api_key=args.api_key)
+
+
 def cmd_predict(args: argparse.Namespace) -> int:
     camera: dict[str, Any] = json.loads(Path(args.camera).read_text())
     extrinsics = camera.pop("extrinsics", None)
     depth, depth_scale = read_depth(Path(args.depth), args.depth_scale)
     rgb = read_rgb(Path(args.rgb)) if args.rgb else None
-    options = {"top_k": args.top_k, "mode": args.mode, "min_quality": args.min_quality, "table_z": args.table_z,
-               "max_width_m": args.max_width}
-    client = GraspClient(args.server, timeout=args.timeout, retry=RetryPolicy(retries=args.retries),
-                         wire="json" if args.json else "multipart", depth_encoding=args.depth_encoding,
-                         api_key=args.api_key)
+    options = request_options(args)
     try:
-        with client:
+        with make_client(args) as client:
             result = client.predict(depth, camera, extrinsics, rgb, depth_scale=depth_scale, **options)
     except GraspServiceError as exc:
         print(json.dumps({"status": exc.status_code, "error": exc.body}), file=sys.stderr)
@@ -72,20 +87,10 @@ def cmd_predict(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m client", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("predict", help="POST one RGB-D frame to /v1/grasp and print the response as JSON",
-                       description="POST one RGB-D frame to /v1/grasp and print the response as JSON.",
-                       epilog=CAMERA_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_request_arguments(p: argparse.ArgumentParser, top_k: int = 1) -> None:
+    """The service URL, the request's options and how the client talks: the same flags for every command."""
     p.add_argument("--server", required=True, help="service base URL, e.g. http://127.0.0.1:8000")
-    p.add_argument("--depth", required=True,
-                   help="depth image: 16-bit PNG/TIFF/NPY (units set by --depth-scale) or float32 TIFF/NPY metres")
-    p.add_argument("--depth-scale", type=float, default=None,
-                   help="metres per stored depth unit (default 0.001 for 16-bit, 1.0 for float)")
-    p.add_argument("--rgb", help="colour image registered to the depth (PNG/JPEG)")
-    p.add_argument("--camera", required=True, help="camera JSON file (see below)")
-    p.add_argument("--top-k", type=int, default=1, help="number of grasps to return (default 1)")
+    p.add_argument("--top-k", type=int, default=top_k, help=f"number of grasps to return (default {top_k})")
     p.add_argument("--mode", choices=["depth", "grey_depth", "rgbd"], help="model to use (default: best for inputs)")
     p.add_argument("--min-quality", type=float, help="drop grasps below this quality")
     p.add_argument("--table-z", type=float, help="base-frame table height; grasps not above it are invalid")
@@ -96,8 +101,49 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=30.0, help="seconds per request (default 30)")
     p.add_argument("--retries", type=int, default=3, help="retries on 503 or refused connection (default 3)")
     p.add_argument("--api-key", help="API key, if the service requires one")
+
+
+def cmd_bag(args: argparse.Namespace) -> int:
+    return bag.run(args, request_options(args), lambda: make_client(args))
+
+
+def cmd_ros1(args: argparse.Namespace) -> int:
+    from client import ros1_node
+
+    return ros1_node.run(args, request_options(args), lambda: make_client(args))
+
+
+BAG_HELP = f"""\
+Replay a ROS 1 .bag or a ROS 2 bag (sqlite3 or MCAP) through the service. Each depth image is paired with the
+camera info (and colour image) nearest its header stamp; with --base-frame the camera's pose comes from the
+recording's /tf and /tf_static at that stamp. Writes OUT/{bag.OUT_JSONL} (one line per depth frame: the service's
+response with "stamp" added, or "error") and OUT/{bag.OUT_BAG}, a ROS 2 bag (MCAP) with {rm.POSE_TOPIC}
+(geometry_msgs/msg/PoseStamped of the best valid grasp), {rm.MARKERS_TOPIC} (visualization_msgs/msg/MarkerArray of
+the top-k) and the recording's tf. Exits 1 if any frame failed. Needs the ros extra."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m client", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("predict", help="POST one RGB-D frame to /v1/grasp and print the response as JSON",
+                       description="POST one RGB-D frame to /v1/grasp and print the response as JSON.",
+                       epilog=CAMERA_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--depth", required=True,
+                   help="depth image: 16-bit PNG/TIFF/NPY (units set by --depth-scale) or float32 TIFF/NPY metres")
+    p.add_argument("--depth-scale", type=float, default=None,
+                   help="metres per stored depth unit (default 0.001 for 16-bit, 1.0 for float)")
+    p.add_argument("--rgb", help="colour image registered to the depth (PNG/JPEG)")
+    p.add_argument("--camera", required=True, help="camera JSON file (see below)")
+    add_request_arguments(p)
     p.add_argument("--overlay", help="write the frame with the grasps drawn to this PNG")
     p.set_defaults(func=cmd_predict)
+
+    p = sub.add_parser("bag", help="replay a ROS 1 / ROS 2 recording through the service; grasps out as a ROS 2 bag",
+                       description=BAG_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    bag.add_arguments(p)
+    add_request_arguments(p, top_k=5)
+    p.set_defaults(func=cmd_bag)
     return parser
 
 
