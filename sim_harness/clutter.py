@@ -37,7 +37,7 @@ import numpy as np
 from tqdm import tqdm
 
 from client import Grasp, GraspClient
-from client.overlay import depth_to_rgb, draw_grasps, save_png
+from client.overlay import draw_grasps, save_png
 from sim_harness.camera import Frame, look_at_pose
 from sim_harness.clutter_scene import SCENE_KINDS, ClutterSceneConfig, build_clutter, inside_workspace
 from sim_harness.objects import LoadedObject, ObjectSpec, object_set
@@ -231,13 +231,25 @@ def plot(summary: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-def failure_image(frame: Frame, g: Grasp, caption: str) -> np.ndarray:
-    """The frame the planner saw, RGB beside depth (rendered, before the sensor noise), the grasp drawn on both."""
-    panels = [draw_grasps(frame.rgb, [g]), draw_grasps(depth_to_rgb(frame.depth_m), [g])]
-    image = np.ascontiguousarray(np.hstack(panels))
-    cv2.putText(image, caption, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 2, cv2.LINE_AA)
-    cv2.putText(image, caption, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
-    return image
+def relief_rgb(depth_m: np.ndarray, table_depth_m: float, span_m: float = 0.12) -> np.ndarray:
+    """Depth as height above the table, `span_m` over the colour map (table dark blue, higher warmer)."""
+    height = np.clip((table_depth_m - np.nan_to_num(depth_m, nan=table_depth_m)) / span_m, 0.0, 1.0)
+    return cv2.applyColorMap((height * 255).astype(np.uint8), cv2.COLORMAP_JET)[:, :, ::-1].copy()
+
+
+def failure_image(frame: Frame, g: Grasp, height_m: float, caption: str, zoom_px: int = 100) -> np.ndarray:
+    """The frame the planner saw with the executed grasp drawn: the whole RGB frame, then RGB and depth (rendered,
+    before the sensor noise; as height above the table) zoomed on the grasp, under a caption."""
+    rgb, relief = draw_grasps(frame.rgb, [g]), draw_grasps(relief_rgb(frame.depth_m, height_m), [g])
+    rows, cols = frame.depth_m.shape
+    u = int(np.clip(round(g.pixel.u), zoom_px, cols - zoom_px))
+    v = int(np.clip(round(g.pixel.v), zoom_px, rows - zoom_px))
+    zoomed = [cv2.resize(np.ascontiguousarray(image[v - zoom_px:v + zoom_px, u - zoom_px:u + zoom_px]), (rows, rows),
+                         interpolation=cv2.INTER_NEAREST) for image in (rgb, relief)]
+    image = np.hstack([rgb, *zoomed])
+    band = np.zeros((28, image.shape[1], 3), np.uint8)
+    cv2.putText(band, caption, (8, 19), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1, cv2.LINE_AA)
+    return np.vstack([band, image])
 
 
 @dataclass
@@ -319,8 +331,9 @@ class ClutterRunner:
                     name = f"{key}_a{line['attempt']:02d}.png"
                     cause = failure_cause(line)
                     save_png(str(self.failure_dir / name),
-                             failure_image(frame, g, f"{key} attempt {line['attempt']}: {cause}, "
-                                                     f"target {line['target']}, q {g.quality:.2f}"))
+                             failure_image(frame, g, height_m, f"{key} attempt {line['attempt']}: {cause}; target "
+                                           f"{line['target']}, quality {g.quality:.2f}, rank {line['grasp_rank']}, "
+                                           f"width {g.robot.width_m * 100:.1f} cm"))
                     line["image"] = f"{self.failure_dir.name}/{name}"
             line["outcome"] = "success" if line["success"] else ("failure" if line["executed"] else "refused")
             line["cause"] = failure_cause(line)
