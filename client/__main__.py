@@ -16,7 +16,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from client import bag
+from client import bag, ros1_node
 from client import ros_messages as rm
 from client.encoding import DEPTH_ENCODINGS
 from client.errors import GraspClientError, GraspServiceError
@@ -108,8 +108,6 @@ def cmd_bag(args: argparse.Namespace) -> int:
 
 
 def cmd_ros1(args: argparse.Namespace) -> int:
-    from client import ros1_node
-
     return ros1_node.run(args, request_options(args), lambda: make_client(args))
 
 
@@ -120,6 +118,16 @@ recording's /tf and /tf_static at that stamp. Writes OUT/{bag.OUT_JSONL} (one li
 response with "stamp" added, or "error") and OUT/{bag.OUT_BAG}, a ROS 2 bag (MCAP) with {rm.POSE_TOPIC}
 (geometry_msgs/msg/PoseStamped of the best valid grasp), {rm.MARKERS_TOPIC} (visualization_msgs/msg/MarkerArray of
 the top-k) and the recording's tf. Exits 1 if any frame failed. Needs the ros extra."""
+
+
+ROS1_HELP = f"""\
+A ROS 1 node ({ros1_node.NODE_NAME}) for a live camera: depth + camera info (+ colour) in, approximately time
+synchronised; the camera's pose from tf2 when a base frame is set. Publishes {rm.POSE_TOPIC.lstrip("/")}
+(geometry_msgs/PoseStamped, the best valid grasp), {rm.MARKERS_TOPIC.lstrip("/")} (visualization_msgs/MarkerArray,
+the top-k) and {rm.RESULT_TOPIC.lstrip("/")} (std_msgs/String, the response as JSON) in the node's namespace, and
+offers the service ~{ros1_node.SERVICE_NAME} ({ros1_node.SERVICE_TYPE}) for one frame. Every flag below is also a
+private ROS parameter (~depth_topic, ~base_frame, ~top_k, ~max_width_m, ...), which wins; ROS remappings
+(name:=value) pass through. Runs with the system's rospy (docs/ros.md)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -144,10 +152,19 @@ def build_parser() -> argparse.ArgumentParser:
     bag.add_arguments(p)
     add_request_arguments(p, top_k=5)
     p.set_defaults(func=cmd_bag)
+
+    p = sub.add_parser("ros1", help="run a ROS 1 node: camera topics in, grasp poses out (needs rospy)",
+                       description=ROS1_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ros1_node.add_arguments(p)
+    add_request_arguments(p, top_k=5)
+    p.set_defaults(func=cmd_ros1)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["ros1"]:  # ROS remappings and private parameters (a:=b, _p:=v) are rospy's, not ours
+        argv = [a for a in argv if ":=" not in a]
     args = build_parser().parse_args(argv)
     return args.func(args)
 
