@@ -20,6 +20,7 @@ from fastapi import FastAPI, Request
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse, Response
 from prometheus_client import CONTENT_TYPE_LATEST
+from pydantic import BaseModel, Field
 from starlette.routing import Match
 
 from service import kserve, viewer
@@ -35,6 +36,7 @@ from service.schemas import (
     GraspRequest,
     GraspResponse,
     Health,
+    ModelInfo,
     ModelList,
     Readiness,
     V2InferRequest,
@@ -62,6 +64,32 @@ GRASP_BODY = {
     },
 }
 EXTRA_SCHEMAS = (GraspRequest, GraspMeta, V2InferRequest)
+
+
+class ServedModelInfo(ModelInfo):
+    """A loaded model, with whether it answers its mode and why (the choice made at start-up)."""
+
+    serves_mode: bool = Field(description="whether requests for its mode (options.mode, or a default) get this model")
+    serves_mode_reason: str = Field(
+        description="why it answers its mode or not, e.g. 'pinned by GRASP_VARIANT=int8' or 'start-up timing: int8 "
+        "2.20x the throughput of its source with every core busy, ...'"
+    )
+    default_reason: dict[str, str] = Field(
+        default_factory=dict, description="for each channel set in default_for, why this model is its default"
+    )
+
+
+class DefaultChoice(BaseModel):
+    channels: str = Field(description="rgb+depth or depth: the channels a request sends")
+    model: str | None = Field(description="the model answering such a request that names neither mode nor model")
+    basis: str = Field(description="pinned (GRASP_DEFAULT_FOR_*), ranked, only, or none")
+    reason: str
+
+
+class ServedModelList(ModelList):
+    models: list[ServedModelInfo]
+    variant: str = Field(description="GRASP_VARIANT in force: auto (the start-up timing decides), float32, int8, fp16")
+    defaults: list[DefaultChoice] = Field(description="the default model per channel set and why")
 
 
 def error_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
@@ -127,6 +155,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.run_in_worker = run_in_worker
         for m in registry.models.values():
             metrics.model_info.labels(m.name, m.manifest.mode, m.manifest.version, m.manifest.sha256).set(1)
+        metrics.observe_choices(registry)
         metrics.ready.set(1 if registry.ready else 0)
         try:
             yield
@@ -204,12 +233,13 @@ def add_routes(app: FastAPI, settings: Settings, metrics: Metrics) -> None:
     async def prometheus() -> Response:
         return Response(metrics.render(), media_type=CONTENT_TYPE_LATEST)
 
-    @app.get("/v1/models", response_model=ModelList, responses=error_responses(401), tags=["operations"])
+    @app.get("/v1/models", response_model=ServedModelList, responses=error_responses(401), tags=["operations"])
     async def models(request: Request) -> dict:
         """Loaded models with their manifests (mode, input size, training data, measured accuracy) and execution
-        provider; models that failed their load-time check on this CPU are listed apart with the reason."""
+        provider, which model answers each mode and each channel set and why; models that failed their load-time
+        check on this CPU are listed apart with the reason."""
         registry: Registry = request.app.state.registry
-        defaults = {"rgb+depth": registry.default_for(True), "depth": registry.default_for(False)}
+        defaults = registry.defaults  # by channel set; empty while loading
         return {
             "models": [
                 {
@@ -218,10 +248,16 @@ def add_routes(app: FastAPI, settings: Settings, metrics: Metrics) -> None:
                     "parameters": m.manifest.parameters, "provider": m.provider,
                     "speedup_vs_source": m.speed.loaded if m.speed else None,
                     "lone_speedup_vs_source": m.speed.lone if m.speed else None,
-                    "default_for": [k for k, d in defaults.items() if d is m],
+                    "default_for": [k for k, d in defaults.items() if d.model is m],
+                    "serves_mode": registry.modes[m.manifest.mode].model is m,
+                    "serves_mode_reason": registry.mode_reason(m),
+                    "default_reason": {k: d.reason for k, d in defaults.items() if d.model is m},
                     "manifest": m.manifest.to_dict(),
                 }
                 for m in registry.models.values()
             ],
+            "variant": registry.variant,
+            "defaults": [{"channels": k, "model": d.model.name if d.model else None, "basis": d.basis,
+                          "reason": d.reason} for k, d in defaults.items()],
             "refused": [{"name": name, "reason": reason} for name, reason in sorted(registry.refused.items())],
         }

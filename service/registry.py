@@ -5,6 +5,11 @@ outputs must match the names, channels and size the manifest declares. Anything 
 line each); the app is ready only when there is at least one model and no problem, so a broken deployment
 fails its readiness probe instead of quietly serving a fallback. Each model has a session using all cores (for a
 lone request) and, on a multi-core CPU, a single-thread one (for concurrent requests); `Cores` picks per inference.
+
+Who answers is decided once, after loading (`Registry.decide`): per mode, the float32 model or a variant that serves
+in its place (`service.variants`, auto by the start-up timing or pinned by GRASP_VARIANT); per channel set, the
+default for requests that name neither mode nor model (ranked, or pinned by GRASP_DEFAULT_FOR_RGB_DEPTH /
+GRASP_DEFAULT_FOR_DEPTH). Each choice keeps its reason, which the start-up log, /v1/models and /metrics repeat.
 """
 
 from __future__ import annotations
@@ -12,7 +17,6 @@ from __future__ import annotations
 import functools
 import logging
 from dataclasses import dataclass, field
-from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -22,12 +26,14 @@ from service import selfcheck, variants
 from service.cores import Cores
 from service.errors import invalid
 from service.manifest import Manifest, ManifestError
-from service.settings import Settings
+from service.settings import Settings, env_name
 
 log = logging.getLogger("service.registry")
 
 # Modes that can serve each channel set sent; on equal (or unrecorded) accuracy, more channels first.
 PREFERENCE = {True: ("rgbd", "grey_depth", "depth"), False: ("depth",)}
+CHANNEL_SETS = {True: "rgb+depth", False: "depth"}  # as /v1/models (`default_for`) and /metrics name them
+DEFAULT_PINS = {True: "default_for_rgb_depth", False: "default_for_depth"}  # the setting pinning each default
 
 
 def recorded_top1(evaluation: dict) -> float:
@@ -70,6 +76,14 @@ def default_rank(manifest: Manifest) -> tuple[float, float]:
     return closed_loop_success(manifest), held_out_accuracy(manifest)
 
 
+def describe_rank(manifest: Manifest) -> str:
+    """The figures `default_rank` orders by, in words, for the reason a default gives."""
+    success, top1 = default_rank(manifest)
+    loop = f"closed-loop success {success:g} %" if success >= 0 else "no closed-loop trials"
+    offline = f"held-out top-1 {top1:.3f}" if top1 >= 0 else "no held-out top-1"
+    return f"{loop}, {offline}"
+
+
 @dataclass
 class LoadedModel:
     manifest: Manifest
@@ -77,15 +91,21 @@ class LoadedModel:
     onnx_path: Path
     cores: Cores
     speed: variants.Speed | None = None  # a variant's speed over its source's on this CPU, timed at start-up
+    verdict: variants.Verdict | None = None  # a variant's: whether it serves its mode in place of its source, why
 
     @property
     def name(self) -> str:
         return self.manifest.name
 
     @property
+    def kind(self) -> str:
+        """float32 for a source, else the variant it is (int8, fp16), as GRASP_VARIANT names them."""
+        return self.manifest.training.get("variant") or "float32"
+
+    @property
     def preferred(self) -> bool:
         """A variant that serves its mode in place of its source here (see `service.variants`)."""
-        return self.speed is not None and self.speed.earns_mode
+        return self.verdict is not None and self.verdict.serves
 
     @property
     def session(self) -> ort.InferenceSession:
@@ -187,12 +207,27 @@ def load_model(manifest_path: Path, settings: Settings, cores: Cores) -> LoadedM
     return model
 
 
+@dataclass(frozen=True)
+class Choice:
+    """Which model answers (a mode, or the requests of a channel set that name neither mode nor model) and why:
+    `basis` one word for metric labels (pinned, timing, accuracy, untimed, refused, ranked, only, none), `reason` a
+    sentence for people."""
+
+    model: LoadedModel | None
+    basis: str
+    reason: str
+
+
 @dataclass
 class Registry:
     models: dict[str, LoadedModel] = field(default_factory=dict)
     problems: list[str] = field(default_factory=list)
     cores: Cores = field(default_factory=lambda: Cores(1))
     refused: dict[str, str] = field(default_factory=dict)  # model name -> why it is not served (a failed check)
+    refused_manifests: dict[str, Manifest] = field(default_factory=dict)  # their manifests, to say which mode lost one
+    variant: str = "auto"  # GRASP_VARIANT as `decide` applied it
+    modes: dict[str, Choice] = field(default_factory=dict)  # mode -> the model answering it
+    defaults: dict[str, Choice] = field(default_factory=dict)  # channel set -> the model answering a bare request
 
     @classmethod
     def load(cls, model_dir: Path, settings: Settings) -> Registry:
@@ -208,6 +243,7 @@ class Registry:
                 continue
             except selfcheck.CheckFailed as exc:  # the other models serve; this one never answers wrongly
                 registry.refused[exc.model] = exc.reason
+                registry.refused_manifests[exc.model] = Manifest.load(path)
                 log.error("model not served: %s", exc)
                 continue
             if model.name in registry.models:
@@ -216,10 +252,17 @@ class Registry:
             registry.models[model.name] = model
         if settings.variant_timing_runs:
             registry.time_variants(settings.variant_timing_runs)
+        registry.decide(settings)
         for problem in registry.problems:
             log.error("model not loaded: %s", problem)
         for model in registry.models.values():
             log.info("model ready: %s (%s, sha256 %s)", model.name, model.manifest.mode, model.manifest.sha256[:12])
+        for mode, choice in registry.modes.items():
+            log.info("mode %s answered by %s (GRASP_VARIANT=%s): %s", mode, choice.model.name, registry.variant,
+                     choice.reason)
+        for channels, choice in registry.defaults.items():
+            if choice.model is not None:
+                log.info("default for %s: %s (%s): %s", channels, choice.model.name, choice.basis, choice.reason)
         return registry
 
     def time_variants(self, runs: int) -> None:
@@ -230,9 +273,81 @@ class Registry:
                 continue
             model.speed = variants.speed(source.sessions, model.sessions, model.manifest, runs)
             log.info("%s: %.2fx the throughput of %s on this CPU with every core busy, %.2fx for a lone request, "
-                     "top-1 cost %.2f points: %s", model.name, model.speed.loaded, source.name, model.speed.lone,
-                     variants.cost_points(model.manifest),
-                     f"serves mode {model.manifest.mode}" if model.preferred else f"{source.name} serves")
+                     "top-1 cost %.2f points", model.name, model.speed.loaded, source.name, model.speed.lone,
+                     variants.cost_points(model.manifest))
+
+    def decide(self, settings: Settings) -> None:
+        """Who answers each mode and each channel set, once, for the registry's life: every variant's verdict under
+        GRASP_VARIANT, then the defaults; a pinned default that nothing loaded fits is a problem (not ready), never
+        a quiet fallback."""
+        self.variant = settings.variant
+        for model in self.models.values():
+            if model.kind != "float32":
+                model.verdict = variants.verdict(model.manifest, model.speed, settings.variant)
+        self.modes = {mode: self._mode_choice(mode) for mode in sorted({m.manifest.mode for m in self.models.values()})}
+        self.defaults = {CHANNEL_SETS[has_rgb]: self._default_choice(has_rgb, getattr(settings, setting),
+                                                                     env_name(setting))
+                         for has_rgb, setting in DEFAULT_PINS.items()}
+
+    def mode_reason(self, model: LoadedModel) -> str:
+        """Why a loaded model answers its mode, or why not."""
+        choice = self.modes[model.manifest.mode]
+        if choice.model is model:
+            return choice.reason
+        if model.verdict is not None and not model.verdict.serves:
+            return model.verdict.reason
+        return f"{choice.model.name} answers mode {model.manifest.mode}"
+
+    def _mode_choice(self, mode: str) -> Choice:
+        model = self.by_mode(mode)
+        assert model is not None  # only modes of loaded models are asked for
+        if model.verdict is not None:
+            if model.verdict.serves:
+                return Choice(model, model.verdict.basis, model.verdict.reason)
+            return Choice(model, "only", f"no float32 model of mode {mode} is loaded ({model.verdict.reason})")
+        # Why no variant serves: those of the pinned kind first, as their basis is the one that decided.
+        losers = [(m.kind, m.verdict.basis, f"{m.name} does not serve: {m.verdict.reason}")
+                  for m in self.models.values() if m.manifest.mode == mode and m.verdict is not None]
+        losers += [(m.training.get("variant") or "float32", "refused", f"{name} is refused: {self.refused[name]}")
+                   for name, m in sorted(self.refused_manifests.items()) if m.mode == mode]
+        losers.sort(key=lambda loser: loser[0] != self.variant)
+        notes = [text for _, _, text in losers] or [f"no variant of mode {mode} is loaded"]
+        others = [m.name for m in self.models.values() if m.manifest.mode == mode and m.verdict is None]
+        if len(others) > 1:
+            notes.append(f"first by file name of the float32 models {', '.join(others)}")
+        return Choice(model, losers[0][1] if losers else "only", "; ".join(notes))
+
+    def _default_choice(self, has_rgb: bool, pin: str, setting: str) -> Choice:
+        label = CHANNEL_SETS[has_rgb]
+        if pin == "auto":
+            fitting = [m for m in map(self.by_mode, PREFERENCE[has_rgb]) if m is not None]
+            if not fitting:
+                return Choice(None, "none", f"no loaded model takes {label}")
+            best = max(fitting, key=lambda m: default_rank(m.manifest))
+            if len(fitting) == 1:
+                return Choice(best, "only", f"of the modes {label} feeds, only {best.manifest.mode} is served")
+            ranked = ", ".join(f"{m.name} ({describe_rank(m.manifest)})" for m in fitting)
+            return Choice(best, "ranked", f"ranked first by closed-loop success, then held-out top-1, of {ranked}")
+        if pin in PREFERENCE[True]:  # a mode (the settings refuse an rgb mode for depth only)
+            model = self.by_mode(pin)
+            problem = f"{setting}={pin}: no model of mode {pin} is loaded" if model is None else None
+            reason = f"pinned by {setting}={pin}, the model answering mode {pin}"
+        else:
+            model = self.models.get(pin)
+            if model is None:
+                loaded = ", ".join(self.models) or "none"
+                why = f"refused: {self.refused[pin]}" if pin in self.refused else f"loaded: {loaded}"
+                problem = f"{setting}={pin}: no model of that name is served ({why})"
+            elif not has_rgb and model.manifest.mode != "depth":
+                problem = f"{setting}={pin}: a {model.manifest.mode} model, which depth-only requests cannot feed"
+                model = None
+            else:
+                problem = None
+            reason = f"pinned by {setting}={pin}"
+        if problem is not None:
+            self.problems.append(problem)
+            return Choice(None, "pinned", problem)
+        return Choice(model, "pinned", reason)
 
     @property
     def ready(self) -> bool:
@@ -246,17 +361,10 @@ class Registry:
                    default=None)
 
     def default_for(self, has_rgb: bool) -> LoadedModel | None:
-        """The best model for the channels sent: highest held-out accuracy among the modes they can feed."""
-        return self._defaults[has_rgb]
-
-    @cached_property
-    def _defaults(self) -> dict[bool, LoadedModel | None]:
-        """Ranked once: the loaded models never change during a registry's life."""
-        ranked = {}
-        for has_rgb, modes in PREFERENCE.items():
-            fitting = [m for m in map(self.by_mode, modes) if m is not None]
-            ranked[has_rgb] = max(fitting, key=lambda m: default_rank(m.manifest), default=None)
-        return ranked
+        """The model for the channels sent, as `decide` chose it: pinned, or the best ranked of the modes they
+        feed (None before `decide`, or where nothing fits)."""
+        choice = self.defaults.get(CHANNEL_SETS[has_rgb])
+        return choice.model if choice is not None else None
 
     def choose(self, mode: str | None, has_rgb: bool, name: str | None = None) -> LoadedModel:
         """The model a request asked for, or the best one for the channels it sent (422 when none fits)."""

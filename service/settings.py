@@ -8,12 +8,21 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_args
 
-from pydantic import Field, SecretStr
+from pydantic import Field, SecretStr, ValidationInfo, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parent / "models"
+ENV_PREFIX = "GRASP_"
+VariantPin = Literal["auto", "float32", "int8", "fp16"]  # float32: the sources; int8, fp16: what `model_export` makes
+VARIANT_PINS: tuple[str, ...] = get_args(VariantPin)
+RGB_MODES = ("rgbd", "grey_depth")  # the modes a depth-only request cannot feed
+
+
+def env_name(field: str) -> str:
+    """The environment variable of a setting, as messages and logs name it (`variant` -> GRASP_VARIANT)."""
+    return f"{ENV_PREFIX}{field.upper()}"
 
 
 def usable_cpus() -> int:
@@ -22,9 +31,15 @@ def usable_cpus() -> int:
 
 
 class Settings(BaseSettings):
-    """Environment variables: GRASP_MODEL_DIR, GRASP_INTRA_OP_THREADS, GRASP_API_KEY, ... (field name, upper case)."""
+    """Environment variables: GRASP_MODEL_DIR, GRASP_INTRA_OP_THREADS, GRASP_API_KEY, ... (field name, upper case).
 
-    model_config = SettingsConfigDict(env_prefix="GRASP_", extra="ignore")
+    Which model answers is decided once, at start-up: GRASP_VARIANT picks float32 sources or their variants for
+    every mode (auto: by timing them on this CPU, which can differ between two start-ups of one kind of machine;
+    pinned: the same every time), GRASP_DEFAULT_FOR_RGB_DEPTH and GRASP_DEFAULT_FOR_DEPTH the model a request gets
+    when it names neither mode nor model. A value outside what a setting takes fails start-up naming the variable.
+    """
+
+    model_config = SettingsConfigDict(env_prefix=ENV_PREFIX, extra="ignore")
 
     model_dir: Path = Field(DEFAULT_MODEL_DIR, description="folder holding NAME.onnx + NAME.json pairs")
     intra_op_threads: int = Field(
@@ -41,7 +56,24 @@ class Settings(BaseSettings):
     variant_timing_runs: int = Field(
         5, ge=0, description="timed rounds of each variant (int8) and its source at start-up: a variant with at "
         "least 1.5x the throughput on this CPU with every core busy, no slower alone, at <= 1 point of top-1, serves "
-        "its mode; 0: sources always serve"
+        "its mode; 0: none timed, so that with GRASP_VARIANT=auto the sources serve; with GRASP_VARIANT pinned the "
+        "timing only informs the log, /v1/models and /metrics"
+    )
+    variant: VariantPin = Field(
+        "auto", description="which models serve each mode: auto: a variant that earns it by the start-up timing "
+        "(GRASP_VARIANT_TIMING_RUNS), else its float32 source; float32: the sources, whatever the timing; int8 (or "
+        "fp16): that variant wherever one is loaded, passed its load-time check and costs <= 1 point of top-1, "
+        "whatever the timing; pin it for the same models after every restart"
+    )
+    default_for_rgb_depth: str = Field(
+        "auto", description="the model answering a request with rgb + depth and no mode or model: auto: the best "
+        "ranked (closed-loop success, then held-out top-1) of the models serving rgbd, grey_depth and depth; a mode "
+        "(rgbd, grey_depth, depth): the model serving it; or a loaded model's name. A pin nothing loaded fits keeps "
+        "/readyz at 503"
+    )
+    default_for_depth: str = Field(
+        "auto", description="the same for depth-only requests: auto or depth (the model serving mode depth), or the "
+        "name of a loaded depth model"
     )
     max_in_flight: int = Field(
         4, ge=1, description="requests processed at once on inference routes; two per core lets decoding overlap "
@@ -66,3 +98,24 @@ class Settings(BaseSettings):
     depth_window_px: int = Field(5, ge=1, description="side of the window whose median depth is the grasp depth")
     api_key: SecretStr | None = Field(None, description="when set, X-API-Key or 'Authorization: Bearer' must match")
     log_level: str = Field("info", description="python logging level name")
+
+    @field_validator("variant", mode="before")
+    @classmethod
+    def _known_variant(cls, value: object) -> object:
+        """Checked before the type, so that the error names the variable and lists what it takes."""
+        pin = value.strip().lower() if isinstance(value, str) else value
+        if pin not in VARIANT_PINS:
+            raise ValueError(f"{env_name('variant')} must be one of {', '.join(VARIANT_PINS)}, not {value!r}")
+        return pin
+
+    @field_validator("default_for_rgb_depth", "default_for_depth", mode="before")
+    @classmethod
+    def _fed_default(cls, value: object, info: ValidationInfo) -> object:
+        """auto, a mode these channels feed, or a model name (whether it is loaded, the registry checks)."""
+        name = env_name(info.field_name)
+        pin = value.strip() if isinstance(value, str) else value
+        if not isinstance(pin, str) or not pin:
+            raise ValueError(f"{name} must be auto, a mode or a model name, not {value!r}")
+        if info.field_name == "default_for_depth" and pin in RGB_MODES:
+            raise ValueError(f"{name}={pin}: depth-only requests feed only mode depth (or a depth model by name)")
+        return pin

@@ -8,6 +8,12 @@ inference per core at once. A lone request runs on all cores, where int8's float
 parallelise less well, so its gain there is smaller; it is timed too, so that no request gets slower. int8 speed
 depends on the CPU's instructions (VNNI, AMX), so the same files may serve int8 on one machine and float32 on
 another; accuracy is the same on both, which the variant's load-time check (`service.selfcheck`) makes sure of.
+
+The timing itself varies between start-ups: a variant near the bar may serve after one restart and not the next, and
+with it the default model for RGB + depth. A deployment that wants the same answers every time pins the choice
+(GRASP_VARIANT=float32, int8 or fp16): the pin replaces the timing, never the accuracy bar nor the load-time check.
+`verdict` says, for each variant, whether it serves and why, in words the log, /v1/models and /metrics repeat.
+This module times and judges; it does not pick among models (`service.registry` does).
 """
 
 from __future__ import annotations
@@ -49,6 +55,43 @@ class Speed:
     @property
     def earns_mode(self) -> bool:
         return self.loaded >= MIN_SPEEDUP and self.lone >= 1.0
+
+    def __str__(self) -> str:
+        return f"{self.loaded:.2f}x the throughput of its source with every core busy, {self.lone:.2f}x alone"
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Whether a variant serves its mode in place of its source, on what basis (a word for metric labels:
+    pinned, timing, accuracy, untimed) and why, in a sentence."""
+
+    serves: bool
+    basis: str
+    reason: str
+
+
+def verdict(manifest: Manifest, speed: Speed | None, pin: str) -> Verdict:
+    """The rule of this module for one variant, with `pin` the GRASP_VARIANT setting (auto: the timing decides)."""
+    kind = manifest.training.get("variant")
+    timed = f" (start-up timing: {kind} {speed})" if speed is not None else ""
+    if pin == "float32":
+        return Verdict(False, "pinned", f"pinned by GRASP_VARIANT=float32{timed}")
+    if pin != "auto" and kind != pin:
+        return Verdict(False, "pinned", f"pinned by GRASP_VARIANT={pin}; this variant is {kind}")
+    if not eligible(manifest):
+        cost = cost_points(manifest)
+        worth = "unrecorded" if cost is None else f"{cost:.2f} points, above {MAX_COST_POINTS:g}"
+        pinned = f"pinned by GRASP_VARIANT={pin}, but " if pin != "auto" else ""
+        return Verdict(False, "accuracy", f"{pinned}its top-1 cost is {worth}")
+    if pin != "auto":
+        return Verdict(True, "pinned", f"pinned by GRASP_VARIANT={pin}{timed}")
+    if speed is None:
+        return Verdict(False, "untimed", "not timed at start-up (GRASP_VARIANT_TIMING_RUNS=0, or its source is not "
+                                         "loaded)")
+    timing = f"start-up timing: {kind} {speed}"
+    if speed.earns_mode:
+        return Verdict(True, "timing", f"{timing} (meets >= {MIN_SPEEDUP:g}x busy, >= 1x alone)")
+    return Verdict(False, "timing", f"{timing} (needs >= {MIN_SPEEDUP:g}x busy and >= 1x alone)")
 
 
 def _median_ratio(times: dict[str, list[float]]) -> float:

@@ -33,8 +33,10 @@ def test_a_much_faster_variant_at_small_cost_serves_its_mode(tmp_path, caplog):
     mark_variant(tmp_path, "base_depth_int8", "base_depth", cost_points=0.5)
     with caplog.at_level("INFO", logger="service.registry"):
         registry = load(tmp_path)
-    assert any(r.getMessage().startswith("base_depth_int8: ") and "the throughput of base_depth" in r.getMessage()
-               and r.getMessage().endswith("serves mode depth") for r in caplog.records)
+    messages = [r.getMessage() for r in caplog.records]
+    assert any(m.startswith("base_depth_int8: ") and "the throughput of base_depth" in m for m in messages)
+    assert any(m.startswith("mode depth answered by base_depth_int8 (GRASP_VARIANT=auto): start-up timing: int8 ")
+               for m in messages)
     variant = registry.models["base_depth_int8"]
     assert variant.speed.loaded > 1.5 and variant.speed.lone > 1.0 and variant.preferred
     assert registry.by_mode("depth") is variant and registry.default_for(False) is variant
