@@ -167,6 +167,7 @@ def _group(rounds: dict[str, list[dict[str, Any]]], max_consecutive_failures: in
         "stops": {s: stops[s] for s in STOPS},
         "failures": {c: causes[c] for c in FAILURE_CAUSES if causes[c]},
         "multi_object_lifts": sum(len(line["lifted"]) > 1 for line in executed),
+        "lifted_other_than_target": sum(line["success"] and line["target"] not in line["lifted"] for line in executed),
         "planning_ms_median": _median([line["planning_ms"] for line in lines]),
         "seconds_per_attempt": float(np.mean([line["seconds"] for line in lines])) if lines else None,
     }
@@ -222,7 +223,7 @@ def plot(summary: dict[str, Any], path: Path) -> None:
     bars.legend(loc="lower right", fontsize=8)
     failures = summary["failures"]
     names = list(failures) or ["none"]
-    causes.barh(names, [failures.get(n, 0) for n in names], color="tab:red")
+    causes.barh(names, [failures.get(n, 0) for n in names], height=0.5, color="tab:red")
     causes.set(title=f"failures by cause ({summary['attempts'] - summary['successes']} failed, "
                      f"{summary['refusals']} refusals)", xlabel="count")
     causes.invert_yaxis()
@@ -231,10 +232,11 @@ def plot(summary: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-def relief_rgb(depth_m: np.ndarray, table_depth_m: float, span_m: float = 0.12) -> np.ndarray:
-    """Depth as height above the table, `span_m` over the colour map (table dark blue, higher warmer)."""
-    height = np.clip((table_depth_m - np.nan_to_num(depth_m, nan=table_depth_m)) / span_m, 0.0, 1.0)
-    return cv2.applyColorMap((height * 255).astype(np.uint8), cv2.COLORMAP_JET)[:, :, ::-1].copy()
+def relief_rgb(depth_m: np.ndarray, table_depth_m: float, least_span_m: float = 0.02) -> np.ndarray:
+    """Depth as height above the table over the colour map: the table dark blue, the highest point seen red."""
+    height = np.clip(table_depth_m - np.nan_to_num(depth_m, nan=table_depth_m), 0.0, None)
+    scaled = height / max(float(height.max()), least_span_m)
+    return cv2.applyColorMap((scaled * 255).astype(np.uint8), cv2.COLORMAP_JET)[:, :, ::-1].copy()
 
 
 def failure_image(frame: Frame, g: Grasp, height_m: float, caption: str, zoom_px: int = 100) -> np.ndarray:

@@ -26,7 +26,7 @@ def line(round_key, attempt, placed, outcome, removed=(), lost=(), stop=None, ca
     """A rounds.jsonl line as the runner writes it, reduced to what the counting reads."""
     executed = outcome != "refused"
     return {"round": round_key, "attempt": attempt, "height_m": height, "placed": placed, "executed": executed,
-            "success": outcome == "success", "outcome": outcome, "removed": list(removed),
+            "success": outcome == "success", "outcome": outcome, "removed": list(removed), "target": "a",
             "lifted": list(removed), "lost": list(lost), "stop": stop,
             "cause": "refused" if not executed else cause, "planning_ms": 10.0, "seconds": 1.0}
 
@@ -93,6 +93,7 @@ def test_summary_counts_grasps_and_cleared_objects_per_height_from_the_lines_alo
     assert summary["stops"] == {"empty": 1, "no_grasp": 1, "consecutive_failures": 1}
     assert summary["failures"] == {"refused": 1, "missed_centre": 1, "collision": 1, "slipped": 1}
     assert summary["refusals"] == 1 and summary["rounds_cleared"] == 1 and summary["multi_object_lifts"] == 1
+    assert summary["lifted_other_than_target"] == 2  # every line aims at "a"; "b, c" and "f" were lifted
     keys = ("height_m", "attempts", "successes", "placed", "removed")
     low, high = ([row[k] for k in keys] for row in summary["per_height"])
     assert low == [0.35, 1, 1, 2, 1] and high == [0.55, 5, 2, 5, 3]
