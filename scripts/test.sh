@@ -21,8 +21,29 @@ ensure_browser() {
   $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver
 }
 
+# Debian's ROS 1 (roscore, rospy, tf2, message_filters) and the client's dependencies for the system python3 that
+# runs the ROS 1 node, installed with apt-get when missing; without apt-get the ROS 1 node's tests skip.
+ROS1_PACKAGES="ros-core python3-rospy python3-sensor-msgs python3-geometry-msgs python3-visualization-msgs \
+python3-std-msgs python3-tf2-ros python3-message-filters python3-numpy python3-httpx python3-opencv"
+ensure_ros1() {
+  if command -v roscore >/dev/null && /usr/bin/python3 -c "import rospy, tf2_ros, message_filters, numpy, httpx, cv2, \
+visualization_msgs.msg" 2>/dev/null; then
+    return
+  fi
+  if ! command -v apt-get >/dev/null; then
+    echo "no apt-get here: ROS 1 not installed, the ROS 1 node's tests will be skipped"
+    return
+  fi
+  local sudo=""
+  [ "$(id -u)" -eq 0 ] || sudo="sudo"
+  $sudo apt-get update -qq
+  # shellcheck disable=SC2086
+  $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $ROS1_PACKAGES
+}
+
 ensure_venv all with-torch
 ensure_browser
+ensure_ros1
 "$VENV/bin/ruff" check .
 set +e
 "$PY" -m pytest -q "$@"
