@@ -22,11 +22,12 @@ from service.body import GraspInput, parse_body
 from service.decode import decode_depth, decode_rgb
 from service.errors import invalid
 from service.geometry import Pinhole, centre_depth, rigid_transform, to_robot, validity, with_frame_width
+from service.gripper import Gripper
 from service.metrics import Metrics
 from service.overlay import overlay_png
-from service.plausible import check_depth_range, check_principal_point, check_translation
-from service.postprocess import PixelGrasp, decode_grasps, smooth_maps
-from service.preprocess import Crop, NoValidDepth, choose_crop, input_relief_m, preprocess, valid_depth_mask
+from service.plausible import check_depth_range, check_principal_point, check_support_height, check_translation
+from service.postprocess import PEAK_POOL, PixelGrasp, candidates, smooth_maps
+from service.preprocess import Crop, NoValidDepth, View, choose_crop, preprocess_view, valid_depth_mask
 from service.registry import LoadedModel, Registry
 from service.settings import Settings
 
@@ -100,7 +101,7 @@ def decode_frame(req: GraspInput, settings: Settings, side: Executor) -> Frame:
     return Frame(depth_m, rgb, camera, T, req)
 
 
-def model_input(frame: Frame, model: LoadedModel) -> tuple[np.ndarray, Crop]:
+def model_input(frame: Frame, model: LoadedModel) -> tuple[np.ndarray, View]:
     cfg = model.manifest.preprocess
     cam = frame.camera
     try:
@@ -110,10 +111,16 @@ def model_input(frame: Frame, model: LoadedModel) -> tuple[np.ndarray, Crop]:
     except ValueError as exc:
         raise invalid(str(exc), "options.roi", "roi_outside_frame") from exc
     try:
-        x = preprocess(frame.depth_m, frame.rgb, model.manifest.mode, cfg, crop)
+        x, view = preprocess_view(frame.depth_m, frame.rgb, model.manifest.mode, cfg, crop)
     except NoValidDepth as exc:
         raise invalid(str(exc), "depth", "no_valid_depth") from exc
-    return x, crop
+    if frame.T_base_camera is not None and view.support.found:
+        centre = (crop.out_size - 1) / 2
+        u, v = crop.model_to_frame(centre, centre)
+        support_camera = frame.camera.deproject(u, v, view.support.depth_at(centre, centre))
+        check_support_height(frame.T_base_camera, support_camera, frame.request.depth_scale,
+                             frame.request.depth_scale_field)
+    return x, view
 
 
 def to_frame_pixels(g: PixelGrasp, crop: Crop) -> PixelGrasp:
@@ -122,31 +129,52 @@ def to_frame_pixels(g: PixelGrasp, crop: Crop) -> PixelGrasp:
     return replace(g, u=u, v=v, width_px=g.width_px / crop.scale)
 
 
-def frame_grasps(outputs: dict[str, np.ndarray], x: np.ndarray, model: LoadedModel, crop: Crop, top_k: int,
-                 min_quality: float) -> list[PixelGrasp]:
-    """The network's maps (and its input x, where widths are measured) -> the best grasps in frame pixels
-    (non-finite ones dropped)."""
-    m = model.manifest
-    found = decode_grasps(outputs["q"][0, 0], outputs["cos2"][0, 0], outputs["sin2"][0, 0], outputs["width"][0, 0],
-                          m.postprocess, top_k=top_k, min_quality=min_quality, px_per_m=m.preprocess.model_px_per_m,
-                          height_m=input_relief_m(x, m.preprocess))
-    return [to_frame_pixels(g, crop) for g in found if np.isfinite([g.u, g.v, g.angle, g.width_px]).all()]
+def frame_grasps(outputs: dict[str, np.ndarray], model: LoadedModel, view: View, frame: Frame,
+                 gripper: Gripper, window_px: int) -> tuple[list[PixelGrasp], list[dict]]:
+    """The network's maps -> the response's grasps and their frame-pixel grasps: the best valid ones first (up to
+    top_k), then, unless invalid ones are dropped, the best invalid ones to fill top_k. Candidates are decoded in
+    ranking order until top_k valid ones are found or the pool is spent; non-finite ones are skipped."""
+    m, options = model.manifest, frame.request.options
+    found = candidates(outputs["q"][0, 0], outputs["cos2"][0, 0], outputs["sin2"][0, 0], outputs["width"][0, 0],
+                       m.postprocess, max(options.top_k, PEAK_POOL), options.min_quality,
+                       m.preprocess.model_px_per_m, view=view, gripper=gripper)
+    valid: list[tuple[PixelGrasp, dict]] = []
+    invalid: list[tuple[PixelGrasp, dict]] = []
+    for g in found:
+        if not np.isfinite([g.u, g.v, g.angle, g.width_px]).all():
+            continue
+        pixel = to_frame_pixels(g, view.crop)
+        out = grasp_json(pixel, frame, window_px, gripper)
+        (valid if out["valid"] else invalid).append((pixel, out))
+        if len(valid) == options.top_k:
+            break
+    chosen = valid if options.drop_invalid else valid + invalid[: options.top_k - len(valid)]
+    return [p for p, _ in chosen], [g for _, g in chosen]
 
 
-def grasp_json(g: PixelGrasp, frame: Frame, window_px: int) -> dict:
+def grasp_json(g: PixelGrasp, frame: Frame, window_px: int, gripper: Gripper) -> dict:
+    """One grasp of the response; its reason is the view's (`service.executable`) or else the base frame's."""
     options = frame.request.options
     z = centre_depth(frame.depth_m, g.u, g.v, window_px)
-    reason = None
+    reason = g.reason
     if z is None:  # a hole wider than the widened window: answer with the scene's median and flag it
-        reason, z = "no_depth", float(np.median(frame.depth_m[valid_depth_mask(frame.depth_m)]))
+        reason, z = reason or "no_depth", float(np.median(frame.depth_m[valid_depth_mask(frame.depth_m)]))
     T = frame.T_base_camera if frame.T_base_camera is not None else np.eye(4)
     g = with_frame_width(g, z, frame.camera)
     r = to_robot(g, z, frame.camera, T)
+    if reason is None and options.roi is not None:
+        x, y, w, h = options.roi
+        if not (x <= g.u < x + w and y <= g.v < y + h):
+            reason = "outside_roi"
     if reason is None:
         box = (options.workspace.min, options.workspace.max) if options.workspace is not None else None
-        reason = validity(r.position, box, options.table_z, r.width_m, options.max_width_m)
+        widest = options.max_width_m
+        if options.gripper is not None:
+            widest = min(gripper.max_width_m, widest or np.inf)
+        reason = validity(r.position, box, options.table_z, r.width_m, widest)
     return {
         "quality": round(g.quality, 6),
+        "ranking": round(g.ranking, 6) if g.ranking is not None else None,
         "valid": reason is None,
         "reason": reason,
         "pixel": {"u": g.u, "v": g.v, "angle": g.angle, "width_px": g.width_px},
@@ -201,17 +229,14 @@ class GraspPipeline:
         frame = decode_frame(req, self.settings, self.side)
         model = self.registry.choose(req.options.mode, frame.rgb is not None, req.options.model)
         clock.lap("decode")
-        x, crop = model_input(frame, model)
+        x, view = model_input(frame, model)
         clock.lap("preprocess")
         outputs = model.infer(x[None])
         clock.lap("inference")
         m = model.manifest
-        pixel = frame_grasps(outputs, x, model, crop, req.options.top_k, req.options.min_quality)
-        grasps = [grasp_json(g, frame, self.settings.depth_window_px) for g in pixel]
+        pixel, grasps = frame_grasps(outputs, model, view, frame, req.options.gripper_geometry(),
+                                     self.settings.depth_window_px)
         drawn = list(zip(pixel, (g["valid"] for g in grasps), strict=True))
-        if req.options.drop_invalid:
-            drawn = [d for d in drawn if d[1]]
-            grasps = [g for g in grasps if g["valid"]]
         clock.lap("postprocess")
         clock.total()
         self.metrics.observe_stages(m.name, clock.ms)
@@ -222,7 +247,7 @@ class GraspPipeline:
             "timing_ms": clock.ms,
         }
         if req.options.return_maps:
-            response["maps"] = encode_maps(outputs, model, crop, req.options.maps_format)
+            response["maps"] = encode_maps(outputs, model, view.crop, req.options.maps_format)
         if req.options.return_overlay:
             response["overlay"] = base64.b64encode(overlay_png(frame.depth_m, frame.rgb, drawn)).decode()
         return response

@@ -36,3 +36,28 @@ def check_translation(T: np.ndarray, max_translation_m: float) -> None:
     if distance > max_translation_m:
         raise invalid(f"the camera is {distance:.3g} m from the base (limit {max_translation_m:g} m)", "extrinsics",
                       "implausible_extrinsics")
+
+
+# the surface the objects stand on lies within this height of the robot's base on any real cell (tables, bins,
+# shelves, the floor under a mobile base)
+MAX_SUPPORT_OFFSET_M = 2.0
+
+
+def check_support_height(T_base_camera: np.ndarray, support_camera: np.ndarray, depth_scale: float | None,
+                         scale_field: str) -> None:
+    """The support found in the depth must lie where the extrinsics allow a table to be: a depth unit off by a
+    factor of ten puts it metres below the base while the camera hangs half a metre above it. The message names
+    the depth scale that would bring the support to the base's height."""
+    p = T_base_camera[:3, :3] @ support_camera
+    support_z = float(p[2] + T_base_camera[2, 3])
+    if abs(support_z) <= MAX_SUPPORT_OFFSET_M:
+        return
+    factor = -float(T_base_camera[2, 3]) / float(p[2]) if abs(p[2]) > 1e-9 else float("nan")
+    used = f"{depth_scale:g}" if depth_scale is not None else "the default"
+    hint = ""
+    if np.isfinite(factor) and factor > 0:
+        suggestion = f"{depth_scale * factor:.3g}" if depth_scale is not None else f"{factor:.3g} x the default"
+        hint = f"; depth_scale {suggestion} would put it at the base's height"
+    raise invalid(f"the surface the objects stand on reads {support_z:.2f} m from the base's height with "
+                  f"depth_scale {used} (limit {MAX_SUPPORT_OFFSET_M:g} m): check depth_scale, metres per stored "
+                  f"unit{hint}", scale_field, "implausible_depth_scale")

@@ -14,8 +14,10 @@ Two views of the frame, named by `PreprocessConfig.kind` in the manifest:
   stands on the table near the crop centre (`z_ref`, a robust depth of the table, when nothing does), so one model
   pixel is `field_of_view_m / input_size` metres at the objects whatever the camera height or focal length; the
   depth channel is the relief `(z_plane - z) / relief_scale_m` clipped to [-1, 1], with `z_plane` the depth of the
-  support plane fitted to the crop (the table, also under a tilted camera). A crop that leaves the frame is padded,
-  never squeezed: the pad reads as the reference plane (relief 0) and black RGB.
+  support plane fitted to the crop's readings (`fit_support`: the table, also under a tilted camera; a bin's floor;
+  never the floor beyond a table's edge). A crop that leaves the frame is padded, never squeezed: the pad reads as
+  the support (relief 0) and black RGB. `View` keeps what the input hides: unclipped heights and which pixels were
+  seen, for the validity rules (`service.executable`).
 Must not import FastAPI, onnxruntime or torch.
 """
 
@@ -49,6 +51,12 @@ class PreprocessConfig:
     depth_min_span_m: float = 0.01  # a flat table is not stretched into full-range noise
     inpaint_radius_px: int = 3
     rgb_scale: float = 255.0
+    # the support fit (`fit_support`): samples every plane_grid_px model pixels; a sample within support_band_m of
+    # a plane lies on it; a plane is the support only when it holds support_min_share of the seen samples
+    plane_grid_px: int = 8
+    support_band_m: float = 0.004
+    support_min_share: float = 0.2
+    object_relief_m: float = 0.01  # what stands this far above the support is an object (for the view's scale)
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -113,7 +121,7 @@ def choose_crop(depth_m: np.ndarray, cfg: PreprocessConfig, focal_px: float,
     if cfg.kind == "metric":
         centre = (width / 2, height / 2) if roi is None else (x + w / 2, y + h / 2)
         z_ref = reference_depth(depth_m, centre, cfg, focal_px)
-        z_scale = scale_depth(depth_m, centre, cfg.field_of_view_m * focal_px / z_ref, z_ref)
+        z_scale = scale_depth(depth_m, centre, cfg.field_of_view_m * focal_px / z_ref, z_ref, cfg)
         side = int(round(cfg.field_of_view_m * focal_px / z_scale))
         if roi is not None:
             side = max(side, w, h)
@@ -178,7 +186,7 @@ def crop_resize(image: np.ndarray, crop: Crop, interpolation: int = cv2.INTER_LI
 
 
 def valid_depth_mask(depth_m: np.ndarray) -> np.ndarray:
-    """0, NaN and inf mean "no reading" (conventions.md)."""
+    """0, NaN and inf mean "no reading" (docs/conventions.md)."""
     return np.isfinite(depth_m) & (depth_m > 0)
 
 
@@ -201,10 +209,10 @@ def resample_depth(depth_m: np.ndarray, crop: Crop) -> np.ndarray:
     """Crop + resize depth as a valid-weighted average, so that holes shrink instead of smearing zeros.
 
     Works on the crop's pixels only (masks of the whole frame would cost three times as much), and skips the
-    weighting when the crop has no hole. A metric crop's pad reads z_ref (relief 0), not a hole to inpaint.
+    weighting when the crop has no hole. A metric crop's pad beyond the frame reads 0 (no reading), like a hole;
+    `depth_view` gives it the support's depth after the fit.
     """
-    pad = crop.z_ref if crop.z_ref is not None else 0.0
-    patch = cut(np.asarray(depth_m, dtype=np.float32), crop, pad)
+    patch = cut(np.asarray(depth_m, dtype=np.float32), crop, 0.0)
     size = (crop.out_size, crop.out_size)
     valid = valid_depth_mask(patch)
     if valid.all():
@@ -231,37 +239,78 @@ def normalise_depth(depth_m: np.ndarray, cfg: PreprocessConfig) -> np.ndarray:
     return np.clip((depth_m - lo) / span, 0.0, 1.0).astype(np.float32)
 
 
-PLANE_GRID_PX = 8  # the support plane is fitted to every 8th pixel of the model-sized depth
-PLANE_BAND_M = 0.003  # points more than this above the fitted plane are objects, left out of the next fit
-OBJECT_RELIEF_M = 0.01  # what stands this far above the support plane is an object (for the view's scale)
 MIN_OBJECT_SAMPLES = 4
+SUPPORT_HYPOTHESES = 96  # planes proposed from random triples of samples (seeded: the same frame, the same fit)
+MIN_SUPPORT_SAMPLES = 10
 
 
-def support_plane(depth_m: np.ndarray, z_ref: float, grid_px: int = PLANE_GRID_PX) -> np.ndarray:
-    """Depth of the surface the objects stand on, per pixel: a plane fitted to the depth, objects left out.
+@dataclass(frozen=True)
+class Support:
+    """The surface the objects stand on, as inverse depth 1/z = a u + b v + c in the pixels it was fitted in.
 
-    A plane's inverse depth is affine in pixel coordinates, so three least-squares passes of 1/z = a u + b v + c,
-    each dropping the points that stand above the last fit, find the table under a tilted camera too. Falls back
-    to the flat z_ref where too few points remain for a fit.
+    `found` is False when no plane holds `support_min_share` of the seen samples (a view of nothing but clutter,
+    a wall, or noise): the flat z_ref then stands in for the model's input, and no grasp on it is valid.
     """
+
+    coeffs: tuple[float, float, float]
+    found: bool
+    share: float
+
+    def depth_map(self, rows: int, cols: int) -> np.ndarray:
+        a, b, c = (np.float32(k) for k in self.coeffs)
+        inverse = a * np.arange(cols, dtype=np.float32)[None, :] + (b * np.arange(rows, dtype=np.float32) + c)[:, None]
+        return 1.0 / np.maximum(inverse, np.float32(1e-6))
+
+    def depth_at(self, u: float, v: float) -> float:
+        a, b, c = self.coeffs
+        return 1.0 / max(a * u + b * v + c, 1e-6)
+
+
+def fit_support(depth_m: np.ndarray, seen: np.ndarray, z_ref: float, cfg: PreprocessConfig,
+                grid_px: int | None = None) -> Support:
+    """The plane the objects stand on: the plane through most seen samples, then refined on them.
+
+    Two-sided on purpose: the old fit dropped only what stood above it, so a few floor readings beyond a table's
+    edge or a bin's outside pulled the plane down. Here a sample belongs to a plane only within
+    `support_band_m` of it on either side, and the plane with the most such samples wins (RANSAC over seeded
+    triples), so the floor, walls, an arm in view, holes and a crop's padding (not `seen`) are left out. A plane's
+    inverse depth is affine in pixel coordinates, so a tilted table is a plane too.
+    """
+    grid = grid_px or cfg.plane_grid_px
+    flat = Support((0.0, 0.0, 1.0 / z_ref), False, 0.0)
     rows, cols = depth_m.shape
-    v, u = np.mgrid[0:rows:grid_px, 0:cols:grid_px].astype(np.float64)
-    z = depth_m[::grid_px, ::grid_px].astype(np.float64).ravel()
-    design = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], axis=1)
-    keep = z > 0
-    coeffs = np.array([0.0, 0.0, 1.0 / z_ref])
-    for _ in range(3):
-        if keep.sum() < 10:
+    v, u = np.mgrid[0:rows:grid, 0:cols:grid]
+    z = depth_m[::grid, ::grid].astype(np.float64).ravel()
+    ok = seen[::grid, ::grid].ravel() & (z > 0)
+    if ok.sum() < MIN_SUPPORT_SAMPLES:
+        return flat
+    z = z[ok]
+    design = np.stack([u.ravel()[ok], v.ravel()[ok], np.ones(int(ok.sum()))], axis=1).astype(np.float64)
+    inverse = 1.0 / z
+    triples = np.random.default_rng(0).integers(0, len(z), size=(SUPPORT_HYPOTHESES, 3))
+    systems = design[triples]
+    solvable = np.abs(np.linalg.det(systems)) > 1e-9
+    hypotheses = np.linalg.solve(systems[solvable], inverse[triples[solvable]][..., None])[..., 0]
+    hypotheses = np.vstack([hypotheses, [0.0, 0.0, 1.0 / z_ref]])  # the flat reference competes too
+
+    def inliers(coeffs: np.ndarray) -> np.ndarray:
+        return np.abs(1.0 / np.maximum(design @ coeffs.T, 1e-6) - z[:, None] if coeffs.ndim > 1 else
+                      1.0 / np.maximum(design @ coeffs, 1e-6) - z) < cfg.support_band_m
+
+    counts = inliers(hypotheses).sum(axis=0)
+    coeffs = hypotheses[int(np.argmax(counts))]
+    keep = inliers(coeffs)
+    for _ in range(2):  # refine on the plane's own samples
+        if keep.sum() < MIN_SUPPORT_SAMPLES:
             break
-        coeffs = np.linalg.lstsq(design[keep], 1.0 / z[keep], rcond=None)[0]
-        keep = (z > 0) & (1.0 / np.maximum(design @ coeffs, 1e-6) - z < PLANE_BAND_M)
-    a, b, c = (np.float32(k) for k in coeffs)
-    u_term, v_term = a * np.arange(cols, dtype=np.float32), b * np.arange(rows, dtype=np.float32) + c
-    inverse_plane = u_term[None, :] + v_term[:, None]
-    return 1.0 / np.maximum(inverse_plane, np.float32(1e-6))
+        coeffs = np.linalg.lstsq(design[keep], inverse[keep], rcond=None)[0]
+        keep = inliers(coeffs)
+    share = float(keep.mean())
+    return Support(tuple(float(k) for k in coeffs), share >= cfg.support_min_share, share)
 
 
-def scale_depth(depth_m: np.ndarray, centre: tuple[float, float], side: float, z_ref: float) -> float:
+def scale_depth(depth_m: np.ndarray, centre: tuple[float, float], side: float, z_ref: float,
+                cfg: PreprocessConfig) -> float:
     """The depth the metric view takes its scale at: the median depth of what stands on the support plane in the
     window (so an object's top keeps its size in model pixels at any height), or z_ref when nothing does."""
     height, width = depth_m.shape[:2]
@@ -269,45 +318,76 @@ def scale_depth(depth_m: np.ndarray, centre: tuple[float, float], side: float, z
     x0, x1 = max(0, int(centre[0] - side / 2)), min(width, int(centre[0] + side / 2) + 1)
     y0, y1 = max(0, int(centre[1] - side / 2)), min(height, int(centre[1] + side / 2) + 1)
     window = np.asarray(depth_m[y0:y1:step, x0:x1:step], np.float32)
-    window = np.where(valid_depth_mask(window), window, np.float32(0.0))
+    seen = valid_depth_mask(window)
+    window = np.where(seen, window, np.float32(0.0))
     if window.shape[0] < 2 or window.shape[1] < 2:
         return z_ref
-    above = (window > 0) & (support_plane(window, z_ref, 2) - window > OBJECT_RELIEF_M)
+    plane = fit_support(window, seen, z_ref, cfg, grid_px=2).depth_map(*window.shape)
+    above = seen & (plane - window > cfg.object_relief_m)
     return float(np.median(window[above])) if above.sum() >= MIN_OBJECT_SAMPLES else z_ref
 
 
-def relief(depth_m: np.ndarray, z_ref: float, cfg: PreprocessConfig) -> np.ndarray:
-    """Metric view's depth channel: height above the support plane along each ray, in relief_scale_m."""
-    return np.clip((support_plane(depth_m, z_ref) - depth_m) / cfg.relief_scale_m, -1.0, 1.0).astype(np.float32)
+@dataclass(frozen=True)
+class View:
+    """What the model's input shows, in its pixels, beyond the input itself: the height of every pixel above the
+    support (metres, unclipped, holes inpainted), which pixels hold a reading of the frame (`seen`: not a hole,
+    not padding beyond the frame), and the support that was found. Validity is judged on it."""
+
+    height_m: np.ndarray
+    seen: np.ndarray
+    support: Support
+    crop: Crop
 
 
-def depth_channel(depth_m: np.ndarray, crop: Crop, cfg: PreprocessConfig) -> np.ndarray:
-    """The network's depth channel for one frame."""
+def pad_mask(crop: Crop, frame_shape: tuple[int, ...]) -> np.ndarray:
+    """Model pixels whose centre falls outside the frame (the crop's padding)."""
+    index = (np.arange(crop.out_size) + 0.5) / crop.scale - 0.5
+    rows, cols = frame_shape[:2]
+    outside_u = (index + crop.x0 < -0.5) | (index + crop.x0 > cols - 0.5)
+    outside_v = (index + crop.y0 < -0.5) | (index + crop.y0 > rows - 0.5)
+    return outside_v[:, None] | outside_u[None, :]
+
+
+def depth_view(depth_m: np.ndarray, crop: Crop, cfg: PreprocessConfig) -> tuple[np.ndarray, View]:
+    """The network's depth channel for one frame, and the view it shows.
+
+    The support is fitted to the readings alone; the padding then reads as the support (relief 0) and the holes
+    are inpainted, so the network sees what it was trained on while validity knows what was guessed.
+    """
     small = resample_depth(depth_m, crop)
-    if not valid_depth_mask(small).any():
+    seen = valid_depth_mask(small)
+    if not seen.any():
         raise NoValidDepth("depth has no valid reading inside the crop")
+    z_ref = crop.z_ref if crop.z_ref is not None else float(np.median(small[seen]))
+    support = fit_support(small, seen, z_ref, cfg)
+    plane = support.depth_map(*small.shape)
+    pad = pad_mask(crop, depth_m.shape)
+    small[pad] = plane[pad]
     filled = inpaint_depth(small, cfg.inpaint_radius_px)
+    height_m = plane - filled
+    view = View(height_m=height_m, seen=seen, support=support, crop=crop)
     if cfg.kind == "metric":
-        return relief(filled, crop.z_ref, cfg)
-    return normalise_depth(filled, cfg)
+        return np.clip(height_m / cfg.relief_scale_m, -1.0, 1.0).astype(np.float32), view
+    return normalise_depth(filled, cfg), view
 
 
 def input_relief_m(x: np.ndarray, cfg: PreprocessConfig) -> np.ndarray | None:
     """The height above the support plane, in metres, that a metric input [C, S, S] holds in its depth channel (the
-    last); None for paper inputs, whose depth is min-max normalised. Heights beyond +-relief_scale_m read as clipped."""
+    last); None for paper inputs, whose depth is min-max normalised. Heights beyond +-relief_scale_m read as clipped.
+    Evaluation measures chords in it; serving measures them in the unclipped `View.height_m`."""
     return x[-1] * np.float32(cfg.relief_scale_m) if cfg.kind == "metric" else None
 
 
-def preprocess(
+def preprocess_view(
     depth_m: np.ndarray, rgb: np.ndarray | None, mode: str, cfg: PreprocessConfig, crop: Crop
-) -> np.ndarray:
-    """Frame -> network input [C, input_size, input_size] float32, channels as the mode names them.
+) -> tuple[np.ndarray, View]:
+    """Frame -> network input [C, input_size, input_size] float32, channels as the mode names them, and its View.
 
     RGB in [0, 1]; depth in [0, 1] (paper) or relief in [-1, 1] (metric). `crop` comes from `choose_crop`.
     """
-    depth = depth_channel(depth_m, crop, cfg)
+    depth, view = depth_view(depth_m, crop, cfg)
     if mode == "depth":
-        return depth[np.newaxis]
+        return depth[np.newaxis], view
     if mode not in ("grey_depth", "rgbd"):
         raise ValueError(f"unknown mode {mode!r}")
     if rgb is None:
@@ -318,4 +398,11 @@ def preprocess(
     out = np.empty((colour.shape[2] + 1, crop.out_size, crop.out_size), np.float32)
     np.multiply(colour.transpose(2, 0, 1), np.float32(1.0 / cfg.rgb_scale), out=out[:-1], casting="unsafe")
     out[-1] = depth
-    return out
+    return out, view
+
+
+def preprocess(
+    depth_m: np.ndarray, rgb: np.ndarray | None, mode: str, cfg: PreprocessConfig, crop: Crop
+) -> np.ndarray:
+    """The network input alone (training and evaluation need no View)."""
+    return preprocess_view(depth_m, rgb, mode, cfg, crop)[0]

@@ -11,6 +11,9 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from service.gripper import DEFAULT as DEFAULT_GRIPPER
+from service.gripper import Gripper, gripper
+
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 # Bounds wide enough for any real camera, narrow enough that the geometry cannot overflow or underflow.
@@ -91,6 +94,27 @@ class Workspace(BaseModel):
         return self
 
 
+Metres = Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)]
+
+
+class GripperOptions(BaseModel):
+    """The robot's parallel-jaw gripper: a preset, with any of its figures overridden (metres)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    preset: Literal["panda", "robotiq_2f85"] = Field("panda", description="Franka's hand or Robotiq's 2F-85")
+    max_opening_m: Metres | None = Field(None, description="widest opening; wider chords (plus margin) are too_wide")
+    jaw_reach_m: Metres | None = Field(None, description="how far the pads go below the surface at the centre")
+    pad_gap_m: Metres | None = Field(None, description="narrowest gap a pad goes down into")
+    pad_width_m: Metres | None = Field(None, description="a finger's extent across the closing line")
+    finger_thickness_m: Metres | None = Field(None, description="a finger's extent along the closing line")
+    opening_margin_m: Annotated[float, Field(ge=0.0, le=1.0)] | None = Field(
+        None, description="opened to the chord plus this before closing")
+
+    def geometry(self) -> Gripper:
+        return gripper(self.preset, **self.model_dump(exclude={"preset"}))
+
+
 class Options(BaseModel):
     model_config = ConfigDict(extra="forbid")  # a misspelt option must not be ignored silently
 
@@ -109,10 +133,16 @@ class Options(BaseModel):
     max_width_m: Annotated[float, Field(gt=0.0, le=10.0)] | None = Field(
         None, description="the gripper's largest opening; wider grasps are invalid (too_wide)"
     )
+    gripper: GripperOptions | None = Field(
+        None, description="the gripper planned for (finger clearance, descent, opening); omitted: a Panda hand's "
+        "geometry, with no opening limit but max_width_m")
     drop_invalid: bool = Field(False, description="drop invalid grasps instead of flagging them")
     return_maps: bool = Field(False, description="return the Q / angle / width maps (model-input pixels)")
     maps_format: Literal["png", "npy"] = Field("png", description="png: 16-bit with offset/scale; npy: float32")
     return_overlay: bool = Field(False, description="return a PNG of the frame with the grasps drawn")
+
+    def gripper_geometry(self) -> Gripper:
+        return DEFAULT_GRIPPER if self.gripper is None else self.gripper.geometry()
 
 
 Extrinsics = Annotated[list[Row4], Field(min_length=4, max_length=4, description="T_base_camera, 4x4 row-major")]
@@ -165,10 +195,16 @@ class RobotOut(BaseModel):
 
 
 class GraspOut(BaseModel):
-    quality: float
-    valid: bool
+    quality: float = Field(description="probability that the grasp holds (calibrated Q at the grasp)")
+    ranking: float | None = Field(
+        None, description="what the grasps are ordered by (valid ones first): Q smoothed over the neighbourhood, "
+        "which prefers the middle of a region of good grasps")
+    valid: bool = Field(description="a robot can execute it (see reason when not)")
     reason: str | None = Field(
-        None, description="why the grasp is invalid: no_depth, too_wide, outside_workspace, below_table"
+        None, description="why the grasp is invalid: no_support (no surface found under the scene), no_object (bare "
+        "support, floor or padding under the centre), edge (the chord or a finger runs into the view's edge or "
+        "missing depth), collision (a finger would land on other relief), no_depth, too_wide, outside_roi, "
+        "outside_workspace, below_table"
     )
     pixel: PixelOut
     camera: CameraOut

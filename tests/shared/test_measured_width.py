@@ -5,12 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from service.postprocess import MIN_CHORD_RELIEF_M, PostprocessConfig, decode_grasps, measure_chord
+from service.chord import MIN_CHORD_RELIEF_M, measure_chord
+from service.gripper import DEFAULT as PANDA
+from service.postprocess import PostprocessConfig, decode_grasps
 
 SIZE = 304
 POST = PostprocessConfig(width_max_m=0.10, measure_width=True)
 PX_PER_M = SIZE / 0.25
-GAP_PX = POST.pad_gap_m * PX_PER_M
+GAP_PX = PANDA.pad_gap_m * PX_PER_M
 
 
 def box_relief(centre: tuple[float, float], across_px: float, along_px: float, angle: float,
@@ -37,7 +39,7 @@ def peak_maps(row: int, col: int, angle: float, width_m: float):
 @pytest.mark.parametrize("across_px", [20.0, 41.5, 70.0])
 def test_the_chord_of_a_box_is_its_width_across_the_closing_axis(angle, across_px):
     height = box_relief((150.0, 160.0), across_px, 120.0, angle)
-    chord = measure_chord(height, 160, 150, angle, 122.0, POST.jaw_reach_m, GAP_PX)
+    chord = measure_chord(height, 160, 150, angle, 122.0, PANDA.jaw_reach_m, GAP_PX)
     assert chord is not None
     assert chord.length_px == pytest.approx(across_px, abs=1.0)
     assert abs(chord.midpoint_px) <= 0.5

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 
 from service.geometry import Pinhole
+from service.gripper import DEFAULT as PANDA
 from service.manifest import Manifest
-from service.pipeline import Frame, frame_grasps, grasp_json
+from service.pipeline import Frame, frame_grasps
 from service.postprocess import PostprocessConfig
-from service.preprocess import NoValidDepth, PreprocessConfig, choose_crop, preprocess
+from service.preprocess import NoValidDepth, PreprocessConfig, choose_crop, preprocess, preprocess_view
 
 PRE = PreprocessConfig(kind="metric")
 POST = PostprocessConfig(width_max_m=0.10)
@@ -80,17 +81,20 @@ def test_no_reading_near_the_centre_or_a_scene_too_far_is_refused():
 def grasp_at_centre(width_m: float, height_m: float, width: int, rows: int, fx: float, roi=None, angle: float = 0.0,
                     post: PostprocessConfig = POST) -> dict:
     """A perfect metric width map (constant `width_m`) with its Q peak on the box, through the service's decoding."""
-    x, crop, depth = model_input(height_m, width, rows, fx, roi)
+    depth, rgb = box_frame(height_m, width, rows, fx)
+    crop = choose_crop(depth, PRE, (fx + fx * 471 / 474) / 2, roi)
+    _, view = preprocess_view(depth, rgb, "rgbd", PRE, crop)
     size = PRE.input_size
     q = np.zeros((1, 1, size, size), np.float32)
     q[0, 0, size // 2, size // 2] = 1.0
     outputs = {"q": q, "cos2": np.full_like(q, np.cos(2 * angle)), "sin2": np.full_like(q, np.sin(2 * angle)),
                "width": np.full_like(q, width_m / post.width_max_m)}
     manifest = Manifest(name="m", mode="rgbd", onnx_file="m.onnx", sha256="0", preprocess=PRE, postprocess=post)
-    (g,) = frame_grasps(outputs, x, SimpleNamespace(manifest=manifest), crop, 1, 0.0)
-    options = SimpleNamespace(workspace=None, table_z=None, max_width_m=None)
+    options = SimpleNamespace(workspace=None, table_z=None, max_width_m=None, top_k=1, min_quality=0.0, roi=roi,
+                              gripper=None, drop_invalid=False)
     frame = Frame(depth, None, Pinhole(fx, fx * 471 / 474, width / 2, rows / 2), None, SimpleNamespace(options=options))
-    return grasp_json(g, frame, 5)
+    _, (g,) = frame_grasps(outputs, SimpleNamespace(manifest=manifest), view, frame, PANDA, 5)
+    return g
 
 
 @pytest.mark.parametrize("roi", [None, (200, 140, 240, 200)])

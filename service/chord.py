@@ -1,0 +1,126 @@
+"""The jaw opening at contact, measured in the relief: where the closing line through a grasp leaves the object.
+
+Heights are metres above the support (`service.preprocess.View.height_m`), in model pixels. The closing line is
+followed both ways from the centre at the level the pads reach; where it drops below that level for wider than a
+pad can enter, the jaw meets the object. A chord is `closed` only where both ends were found inside what the camera
+saw: a line that runs into the view's edge, the frame's edge or missing depth before it leaves the object has not
+been measured, and a robot must not drive its fingers there. No FastAPI, onnxruntime or torch here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+CHORD_STEP_PX = 0.5  # the closing line is sampled every half map pixel
+MIN_CHORD_RELIEF_M = 0.004  # below this height the line is on the table: the pads pass over it
+WALL_LOOKBACK_PX = 3.0  # a wall's top is read this far inside the crossing (wider than the relief's edge blur)
+CHORD_LINES_PX = (-1.0, 0.0, 1.0)  # the profile is the median of three parallel lines (one noisy reading is no edge)
+
+
+@dataclass(frozen=True)
+class Chord:
+    """Where the closing line through a grasp centre leaves the object, in map pixels along the closing axis."""
+
+    length_px: float
+    midpoint_px: float  # signed offset of the chord's midpoint from the centre, along (cos a, -sin a)
+    closed: bool = True  # both ends found inside what was seen (module docstring)
+
+
+def _bilinear(image: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Bilinear samples of `image` at (xs, ys); points outside the map read 0 (the metric pad's relief)."""
+    rows, cols = image.shape
+    inside = (xs >= 0) & (xs <= cols - 1) & (ys >= 0) & (ys <= rows - 1)
+    x, y = np.clip(xs, 0, cols - 1), np.clip(ys, 0, rows - 1)
+    x0, y0 = np.minimum(x.astype(int), cols - 2), np.minimum(y.astype(int), rows - 2)
+    fx, fy = x - x0, y - y0
+    top = image[y0, x0] * (1 - fx) + image[y0, x0 + 1] * fx
+    bottom = image[y0 + 1, x0] * (1 - fx) + image[y0 + 1, x0 + 1] * fx
+    return np.where(inside, top * (1 - fy) + bottom * fy, 0.0)
+
+
+def _first_below(profile: np.ndarray, level: float, start: int = 0, gap: int = 1) -> float | None:
+    """Sample position (interpolated) from `start` on where the profile drops below `level` and stays below it for
+    `gap` samples (or to its end); None when it never does."""
+    below = profile[start:] < level
+    if not below.any():
+        return None
+    run = np.concatenate([np.cumsum(below[::-1])[::-1], [0]])  # run[i] - run[i + gap]: samples below in the window
+    n = len(below)
+    window = np.minimum(np.arange(n) + gap, n)
+    fits = np.nonzero(below & (run[:n] - run[window] >= window - np.arange(n)))[0]
+    if len(fits) == 0:
+        return None
+    k = start + int(fits[0])
+    if k == 0:
+        return 0.0
+    inside, outside = float(profile[k - 1]), float(profile[k])
+    return k - 1 + (inside - level) / max(inside - outside, 1e-9)
+
+
+def _leaves_at(profile: np.ndarray, level: float, gap: int) -> float | None:
+    """Distance (px) from the centre at which a profile sampled every CHORD_STEP_PX leaves the object; its whole
+    length when it never does.
+
+    The line leaves where the height drops below the pads' `level` for at least `gap` samples: a pad cannot enter a
+    narrower groove or a crease between two parts, so the jaw meets what lies beyond it. Where the line drops off a
+    wall, that crossing lies outside the wall by part of the blur the resampled relief gives every edge, so the
+    wall is placed where the profile falls to half the height it had just before (`WALL_LOOKBACK_PX`) — never
+    above the pads' level, which is where a sloped side is met. Where that look-back lands below the pads (in a
+    bridged groove before a narrow rim) there is no wall top to read and the crossing itself is the wall.
+    None when the profile never leaves the object.
+    """
+    end = _first_below(profile, level, gap=gap)
+    if end is None:
+        return None
+    before = max(0, int(end) - int(WALL_LOOKBACK_PX / CHORD_STEP_PX))
+    if profile[before] < level:  # a rim narrower than the look-back, beyond a bridged groove: its wall is the end
+        return end * CHORD_STEP_PX
+    wall = _first_below(profile, max(level, float(profile[before]) / 2), before)
+    return (end if wall is None else min(end, wall)) * CHORD_STEP_PX
+
+
+def measure_chord(height_m: np.ndarray, row: int, col: int, angle: float, max_length_px: float,
+                  jaw_reach_m: float, pad_gap_px: float, seen: np.ndarray | None = None) -> Chord | None:
+    """The jaw opening at contact of a top-down grasp, measured in the relief (metres above the support plane).
+
+    Closing pads that reach `jaw_reach_m` below the surface at the centre (never lower than the table) meet whatever
+    stands above that level along the closing line: the chord is the run of such points through the centre, across
+    gaps narrower than `pad_gap_px` (a pad cannot go down into them).
+    A side that does not end within `max_length_px` counts that length, so an object too wide for the gripper
+    reads too wide, and is not `closed`; nor is one whose line crosses a pixel that is not `seen` (padding or a
+    hole) or leaves the map before its end. None when the centre is not on an object (the caller keeps the
+    network's width there).
+    """
+    rows, cols = height_m.shape
+    r0, r1, c0, c1 = max(0, row - 1), min(rows, row + 2), max(0, col - 1), min(cols, col + 2)
+    centre = float(np.median(height_m[r0:r1, c0:c1]))
+    if centre < MIN_CHORD_RELIEF_M:
+        return None
+    level = max(centre - jaw_reach_m, MIN_CHORD_RELIEF_M)
+    ax, ay = math.cos(angle), -math.sin(angle)
+    steps = np.arange(0.0, max_length_px + CHORD_STEP_PX, CHORD_STEP_PX)
+    along = np.array([1.0, -1.0])[:, None, None] * steps  # [side, line, step]: both sides' lines in one sampling
+    across = np.array(CHORD_LINES_PX)[None, :, None]
+    xs, ys = col + along * ax - across * ay, row + along * ay + across * ax
+    profiles = np.median(_bilinear(height_m, xs, ys), axis=1)
+    gap = max(1, int(round(pad_gap_px / CHORD_STEP_PX)))
+    found = [_leaves_at(profile, level, gap) for profile in profiles]
+    full = (len(steps) - 1) * CHORD_STEP_PX
+    ends = [full if end is None else end for end in found]
+    closed = all(end is not None for end in found)
+    if closed and seen is not None:
+        closed = all(_seen_to(seen, xs[side, 1], ys[side, 1], ends[side] + 1.0) for side in (0, 1))
+    return Chord(length_px=ends[0] + ends[1], midpoint_px=(ends[0] - ends[1]) / 2, closed=closed)
+
+
+def _seen_to(seen: np.ndarray, xs: np.ndarray, ys: np.ndarray, length_px: float) -> bool:
+    """Whether every sample of a line (sampled every CHORD_STEP_PX) up to `length_px` lies on a seen pixel."""
+    n = min(len(xs), int(length_px / CHORD_STEP_PX) + 1)
+    cols, rows = np.rint(xs[:n]).astype(int), np.rint(ys[:n]).astype(int)
+    inside = (cols >= 0) & (cols < seen.shape[1]) & (rows >= 0) & (rows < seen.shape[0])
+    if not inside.all():
+        return False
+    return bool(seen[rows, cols].all())

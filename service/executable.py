@@ -1,0 +1,67 @@
+"""Whether a robot can execute a grasp, judged in the model's view: the rules behind `valid` that need the relief.
+
+A grasp is a promise that the fingers can go where it says (docs/design.md, "Validity"). In the view this means:
+a support was found under the scene (`no_support` otherwise); the centre stands on something above it, never on
+bare table, floor or padding (`no_object`); the chord closed on both sides inside what the camera saw (`edge`); and
+each finger, opened to the chord plus the gripper's margin and lowered to the pads' level, finds its space free of
+other relief — a neighbour, a wall (`collision`), or leaves the view where nothing is known (`edge`). The rules in
+the base frame (workspace, table_z, opening) are `service.geometry.validity`'s. No FastAPI or onnxruntime here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from service.chord import MIN_CHORD_RELIEF_M, Chord
+from service.gripper import Gripper
+from service.preprocess import View
+
+FINGER_STEP_PX = 1.0  # the finger's footprint is sampled every model pixel
+
+
+def centre_height_m(height_m: np.ndarray, u: float, v: float) -> float:
+    """Median height of the 3 x 3 pixels around a map point; -inf outside the map."""
+    rows, cols = height_m.shape
+    col, row = int(round(u)), int(round(v))
+    if not (0 <= col < cols and 0 <= row < rows):
+        return -math.inf
+    return float(np.median(height_m[max(0, row - 1):row + 2, max(0, col - 1):col + 2]))
+
+
+def finger_reason(view: View, u: float, v: float, angle: float, width_px: float, level_m: float,
+                  gripper: Gripper, px_per_m: float) -> str | None:
+    """`collision` when seen relief above the pads' level lies where a finger goes down, `edge` when a finger's
+    place is outside the view; None when both places are free. Unseen pixels inside the view say nothing."""
+    height, seen = view.height_m, view.seen
+    rows, cols = height.shape
+    ax, ay = math.cos(angle), -math.sin(angle)
+    start = width_px / 2 + gripper.opening_margin_m / 2 * px_per_m
+    along = start + np.arange(0.0, gripper.finger_thickness_m * px_per_m + 1e-9, FINGER_STEP_PX)
+    half = gripper.pad_width_m / 2 * px_per_m
+    across = np.arange(-half, half + 1e-9, FINGER_STEP_PX)
+    for side in (1.0, -1.0):
+        a, c = np.meshgrid(side * along, across, indexing="ij")
+        xs, ys = np.rint(u + a * ax - c * ay).astype(int), np.rint(v + a * ay + c * ax).astype(int)
+        if xs.min() < 0 or ys.min() < 0 or xs.max() >= cols or ys.max() >= rows:
+            return "edge"
+        looked = seen[ys, xs]
+        if looked.any() and float(height[ys, xs][looked].max()) > level_m:
+            return "collision"
+    return None
+
+
+def view_reason(view: View, u: float, v: float, angle: float, chord: Chord | None, gripper: Gripper,
+                px_per_m: float) -> str | None:
+    """Why a grasp centred at map point (u, v) cannot be executed (module docstring); None when it can.
+    `chord` is the measured one (None: the centre is on no object)."""
+    if not view.support.found:
+        return "no_support"
+    centre = centre_height_m(view.height_m, u, v)
+    if chord is None or centre < MIN_CHORD_RELIEF_M:
+        return "no_object"
+    if not chord.closed:
+        return "edge"
+    level = max(centre - gripper.jaw_reach_m, MIN_CHORD_RELIEF_M)
+    return finger_reason(view, u, v, angle, chord.length_px, level, gripper, px_per_m)
