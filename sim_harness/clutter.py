@@ -165,7 +165,7 @@ def _group(rounds: dict[str, list[dict[str, Any]]], max_consecutive_failures: in
         "cleared_ci95": _fraction_interval(removed, placed),
         "rounds_cleared": sum(t.removed == t.placed for t in tallies),
         "stops": {s: stops[s] for s in STOPS},
-        "failures": {c: causes[c] for c in FAILURE_CAUSES if causes[c]},
+        "failures": {c: causes[c] for c in FAILURE_CAUSES},
         "multi_object_lifts": sum(len(line["lifted"]) > 1 for line in executed),
         "lifted_other_than_target": sum(line["success"] and line["target"] not in line["lifted"] for line in executed),
         "planning_ms_median": _median([line["planning_ms"] for line in lines]),
@@ -221,7 +221,7 @@ def plot(summary: dict[str, Any], path: Path) -> None:
              title=f"clutter removal: {config.get('scene', '')} of {config.get('objects_per_round', '')}, "
                    f"{config.get('mode', '')} / {config.get('robot', '')}")
     bars.legend(loc="lower right", fontsize=8)
-    failures = summary["failures"]
+    failures = {c: n for c, n in summary["failures"].items() if n}
     names = list(failures) or ["none"]
     causes.barh(names, [failures.get(n, 0) for n in names], height=0.5, color="tab:red")
     causes.set(title=f"failures by cause ({summary['attempts'] - summary['successes']} failed, "
@@ -452,7 +452,8 @@ def run(args: argparse.Namespace) -> int:
     config = {"scene": cfg.scene, "objects_per_round": cfg.objects_per_round, "rounds": cfg.rounds,
               "heights_m": list(cfg.heights_m), "mode": trial.mode, "robot": trial.robot, "seed": trial.seed,
               "top_k": trial.top_k, "max_predictions": trial.max_predictions,
-              "max_consecutive_failures": cfg.max_consecutive_failures, "objects": args.objects,
+              "max_consecutive_failures": cfg.max_consecutive_failures, "lifted_m": cfg.lifted_m,
+              "layout": asdict(cfg.layout), "objects": args.objects,
               "resize_m": args.resize, "planner": "oracle" if args.oracle else args.serve or args.server}
     summary = summarise(lines, config, cfg.max_consecutive_failures)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
@@ -463,5 +464,5 @@ def run(args: argparse.Namespace) -> int:
           f"success {summary['successes']}/{summary['attempts']} = {summary['success_rate'] or 0:.3f} "
           f"[{interval[0]:.3f}, {interval[1]:.3f}], cleared {summary['removed']}/{summary['placed']} = "
           f"{summary['percent_cleared'] or 0:.3f} [{cleared[0]:.3f}, {cleared[1]:.3f}]; "
-          f"failures {summary['failures']}; stops {summary['stops']}")
+          f"failures { {c: n for c, n in summary['failures'].items() if n} }; stops {summary['stops']}")
     return 0

@@ -13,7 +13,7 @@ from sim_harness.clutter_scene import ClutterSceneConfig, build_clutter
 from sim_harness.objects import ObjectLoader, ObjectSpec
 from sim_harness.oracle import OracleGrasp, OracleService, grasp_response
 from sim_harness.physics import Part, Physics
-from sim_harness.report import wilson_interval
+from sim_harness.report import FAILURE_CAUSES, wilson_interval
 from sim_harness.trials import TrialConfig
 
 BOXES = [  # fit the 8 cm gripper less its 2 cm opening margin, stand upright
@@ -91,7 +91,9 @@ def test_summary_counts_grasps_and_cleared_objects_per_height_from_the_lines_alo
     assert summary["success_ci95"] == pytest.approx([x / 100 for x in wilson_interval(3, 6)])
     assert summary["cleared_ci95"] == pytest.approx([x / 100 for x in wilson_interval(4, 7)])
     assert summary["stops"] == {"empty": 1, "no_grasp": 1, "consecutive_failures": 1}
-    assert summary["failures"] == {"refused": 1, "missed_centre": 1, "collision": 1, "slipped": 1}
+    assert {c: n for c, n in summary["failures"].items() if n} == {"refused": 1, "missed_centre": 1, "collision": 1,
+                                                                   "slipped": 1}
+    assert set(summary["failures"]) == set(FAILURE_CAUSES)
     assert summary["refusals"] == 1 and summary["rounds_cleared"] == 1 and summary["multi_object_lifts"] == 1
     assert summary["lifted_other_than_target"] == 2  # every line aims at "a"; "b, c" and "f" were lifted
     keys = ("height_m", "attempts", "successes", "placed", "removed")
@@ -167,7 +169,7 @@ def test_a_planner_aiming_at_bare_table_fails_twice_and_its_failures_are_saved(t
     assert all((tmp_path / x["image"]).stat().st_size > 0 for x in lines)
     summary = summarise(lines)
     assert summary["success_rate"] == 0.0 and summary["percent_cleared"] == 0.0
-    assert summary["failures"] == {"missed_centre": 2}
+    assert summary["failures"]["missed_centre"] == 2 and sum(summary["failures"].values()) == 2
 
 
 def test_the_command_resumes_and_writes_summary_and_plot(tmp_path):
