@@ -157,7 +157,9 @@ def _group(rounds: dict[str, list[dict[str, Any]]], max_consecutive_failures: in
     stops = Counter(t.stop for t in tallies)
     executed = [line for line in lines if line["executed"]]
     return {
-        "rounds": len(tallies), "placed": placed, "removed": removed, "lost": sum(t.lost for t in tallies),
+        "rounds": len(tallies), "placed": placed,
+        "placed_per_round": [min(t.placed for t in tallies), max(t.placed for t in tallies)] if tallies else None,
+        "removed": removed, "lost": sum(t.lost for t in tallies),
         "attempts": attempts, "successes": successes, "refusals": stops["no_grasp"],
         "success_rate": successes / attempts if attempts else None,
         "success_ci95": _fraction_interval(successes, attempts),

@@ -87,6 +87,7 @@ def test_summary_counts_grasps_and_cleared_objects_per_height_from_the_lines_alo
     assert (summary["attempts"], summary["successes"]) == (6, 3)
     assert summary["success_rate"] == pytest.approx(3 / 6)
     assert (summary["placed"], summary["removed"], summary["lost"]) == (7, 4, 1)
+    assert summary["placed_per_round"] == [2, 3]
     assert summary["percent_cleared"] == pytest.approx(4 / 7)
     assert summary["success_ci95"] == pytest.approx([x / 100 for x in wilson_interval(3, 6)])
     assert summary["cleared_ci95"] == pytest.approx([x / 100 for x in wilson_interval(4, 7)])
