@@ -16,7 +16,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from client import bag, ros1_node
+from client import bag, ros1_node, ros2_node
 from client import ros_messages as rm
 from client.encoding import DEPTH_ENCODINGS
 from client.errors import GraspClientError, GraspServiceError
@@ -130,6 +130,10 @@ private ROS parameter (~depth_topic, ~base_frame, ~top_k, ~max_width_m, ...), wh
 (name:=value) pass through. Runs with the system's rospy (docs/ros.md)."""
 
 
+def cmd_ros2(args: argparse.Namespace) -> int:
+    return ros2_node.run(args, request_options(args), lambda: make_client(args))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m client", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -158,6 +162,12 @@ def build_parser() -> argparse.ArgumentParser:
     ros1_node.add_arguments(p)
     add_request_arguments(p, top_k=5)
     p.set_defaults(func=cmd_ros1)
+
+    p = sub.add_parser("ros2", help="run a ROS 2 node over Cyclone DDS, without rclpy (needs the ros extra)",
+                       description=ros2_node.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ros2_node.add_arguments(p)
+    add_request_arguments(p, top_k=5)
+    p.set_defaults(func=cmd_ros2)
     return parser
 
 
