@@ -38,7 +38,7 @@ from tqdm import tqdm
 
 from client import Grasp, GraspClient
 from client.overlay import draw_grasps, save_png
-from sim_harness.camera import Frame, look_at_pose
+from sim_harness.camera import Frame, look_at_pose, render
 from sim_harness.clutter_scene import SCENE_KINDS, ClutterSceneConfig, build_clutter, inside_workspace
 from sim_harness.objects import LoadedObject, ObjectSpec, object_set
 from sim_harness.oracle import OracleService
@@ -241,13 +241,13 @@ def relief_rgb(depth_m: np.ndarray, table_depth_m: float, least_span_m: float = 
     return cv2.applyColorMap((scaled * 255).astype(np.uint8), cv2.COLORMAP_JET)[:, :, ::-1].copy()
 
 
-def failure_image(frame: Frame, g: Grasp, height_m: float, caption: str, zoom_px: int = 100) -> np.ndarray:
-    """The frame the planner saw with the executed grasp drawn: the whole RGB frame, then RGB and depth (rendered,
-    before the sensor noise; as height above the table) zoomed on the grasp, under a caption."""
-    rgb, relief = draw_grasps(frame.rgb, [g]), draw_grasps(relief_rgb(frame.depth_m, height_m), [g])
+def failure_image(frame: Frame, grasps: list[Grasp], height_m: float, caption: str, zoom_px: int = 100) -> np.ndarray:
+    """The frame the planner saw with grasps drawn (green valid, red not): the whole RGB frame, then RGB and depth
+    (rendered, before the sensor noise; as height above the table) zoomed on the first grasp, under a caption."""
+    rgb, relief = draw_grasps(frame.rgb, grasps), draw_grasps(relief_rgb(frame.depth_m, height_m), grasps)
     rows, cols = frame.depth_m.shape
-    u = int(np.clip(round(g.pixel.u), zoom_px, cols - zoom_px))
-    v = int(np.clip(round(g.pixel.v), zoom_px, rows - zoom_px))
+    u = int(np.clip(round(grasps[0].pixel.u), zoom_px, cols - zoom_px))
+    v = int(np.clip(round(grasps[0].pixel.v), zoom_px, rows - zoom_px))
     zoomed = [cv2.resize(np.ascontiguousarray(image[v - zoom_px:v + zoom_px, u - zoom_px:u + zoom_px]), (rows, rows),
                          interpolation=cv2.INTER_NEAREST) for image in (rgb, relief)]
     image = np.hstack([rgb, *zoomed])
@@ -326,6 +326,14 @@ class ClutterRunner:
             }
             if accepted is None:
                 tally.refused()
+                if result.grasps and self.failure_dir is not None:  # the world has not moved since that frame
+                    frame = render(physics, T_world_camera, trials.camera)
+                    name = f"{key}_a{len(lines):02d}_refused.png"
+                    reasons = ", ".join(g.reason or ("unreachable" if g.valid else "invalid") for g in result.grasps)
+                    save_png(str(self.failure_dir / name),
+                             failure_image(frame, list(result.grasps), height_m,
+                                           f"{key} attempt {len(lines)}: refused ({reasons})"))
+                    line["image"] = f"{self.failure_dir.name}/{name}"
             else:
                 line.update(self._attempt(robot, accepted, table_z, table))
                 tally.grasped(line["success"], len(line["removed"]), len(line["lost"]))
@@ -335,7 +343,7 @@ class ClutterRunner:
                     name = f"{key}_a{line['attempt']:02d}.png"
                     cause = failure_cause(line)
                     save_png(str(self.failure_dir / name),
-                             failure_image(frame, g, height_m, f"{key} attempt {line['attempt']}: {cause}; target "
+                             failure_image(frame, [g], height_m, f"{key} attempt {line['attempt']}: {cause}; target "
                                            f"{line['target']}, quality {g.quality:.2f}, rank {line['grasp_rank']}, "
                                            f"width {g.robot.width_m * 100:.1f} cm"))
                     line["image"] = f"{self.failure_dir.name}/{name}"

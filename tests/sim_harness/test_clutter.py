@@ -173,6 +173,23 @@ def test_a_planner_aiming_at_bare_table_fails_twice_and_its_failures_are_saved(t
     assert summary["failures"]["missed_centre"] == 2 and sum(summary["failures"].values()) == 2
 
 
+def test_a_round_whose_grasps_are_all_invalid_ends_at_once_and_keeps_an_image_of_them(tmp_path):
+    def below_the_table(request):
+        body = grasp_response(OracleGrasp((0.5, 0.0, -0.01), 0.0, 0.04), json.loads(request.content))
+        body["timing_ms"] = {"decode": 0, "preprocess": 0, "inference": 0, "postprocess": 0, "total": 1.0}
+        return httpx.Response(200, json=body)
+
+    cfg = ClutterConfig(scene="packed", objects_per_round=2, rounds=1, trial=TrialConfig(robot="floating", seed=1))
+    with GraspClient("http://planner", transport=httpx.MockTransport(below_the_table), wire="json") as client:
+        [only] = run_clutter(client, BOXES, cfg, tmp_path)
+    assert only["outcome"] == "refused" and only["stop"] == "no_grasp" and only["cause"] == "refused"
+    assert only["rejected"] == ["below_table"] * 3 and only["predictions"] == 3  # re-predicted as the trials do
+    assert (tmp_path / only["image"]).stat().st_size > 0
+    summary = summarise([only])
+    assert summary["attempts"] == 0 and summary["success_rate"] is None and summary["refusals"] == 1
+    assert summary["percent_cleared"] == 0.0
+
+
 def test_the_command_resumes_and_writes_summary_and_plot(tmp_path):
     folder = tmp_path / "blocks"
     folder.mkdir()
