@@ -83,15 +83,16 @@ def _leaves_at(profile: np.ndarray, level: float, gap: int) -> float | None:
 
 
 def measure_chord(height_m: np.ndarray, row: int, col: int, angle: float, max_length_px: float,
-                  jaw_reach_m: float, pad_gap_px: float, seen: np.ndarray | None = None) -> Chord | None:
+                  jaw_reach_m: float, pad_gap_px: float, seen: np.ndarray | None = None,
+                  confirm_px: float = 0.0) -> Chord | None:
     """The jaw opening at contact of a top-down grasp, measured in the relief (metres above the support plane).
 
     Closing pads that reach `jaw_reach_m` below the surface at the centre (never lower than the table) meet whatever
     stands above that level along the closing line: the chord is the run of such points through the centre, across
     gaps narrower than `pad_gap_px` (a pad cannot go down into them).
     A side that does not end within `max_length_px` counts that length, so an object too wide for the gripper
-    reads too wide, and is not `closed`; nor is one whose line crosses a pixel that is not `seen` (padding or a
-    hole) or leaves the map before its end. None when the centre is not on an object (the caller keeps the
+    reads too wide, and is not `closed`; with `seen`, neither is one whose ends the camera did not see
+    (`_confirmed`: within `confirm_px` beyond each end). None when the centre is not on an object (the caller keeps the
     network's width there).
     """
     rows, cols = height_m.shape
@@ -101,26 +102,37 @@ def measure_chord(height_m: np.ndarray, row: int, col: int, angle: float, max_le
         return None
     level = max(centre - jaw_reach_m, MIN_CHORD_RELIEF_M)
     ax, ay = math.cos(angle), -math.sin(angle)
-    steps = np.arange(0.0, max_length_px + CHORD_STEP_PX, CHORD_STEP_PX)
+    n_chord = len(np.arange(0.0, max_length_px + CHORD_STEP_PX, CHORD_STEP_PX))  # a chord's samples; then confirmation
+    steps = np.arange(0.0, max_length_px + confirm_px + CHORD_STEP_PX, CHORD_STEP_PX)
     along = np.array([1.0, -1.0])[:, None, None] * steps  # [side, line, step]: both sides' lines in one sampling
     across = np.array(CHORD_LINES_PX)[None, :, None]
     xs, ys = col + along * ax - across * ay, row + along * ay + across * ax
     profiles = np.median(_bilinear(height_m, xs, ys), axis=1)
     gap = max(1, int(round(pad_gap_px / CHORD_STEP_PX)))
-    found = [_leaves_at(profile, level, gap) for profile in profiles]
-    full = (len(steps) - 1) * CHORD_STEP_PX
+    found = [_leaves_at(profile[:n_chord], level, gap) for profile in profiles]
+    full = (n_chord - 1) * CHORD_STEP_PX
     ends = [full if end is None else end for end in found]
     closed = all(end is not None for end in found)
     if closed and seen is not None:
-        closed = all(_seen_to(seen, xs[side, 1], ys[side, 1], ends[side] + 1.0) for side in (0, 1))
+        centre_line = _bilinear(height_m, xs[:, 1], ys[:, 1])
+        closed = all(_confirmed(seen, xs[side, 1], ys[side, 1], centre_line[side], ends[side], level, confirm_px)
+                     for side in (0, 1))
     return Chord(length_px=ends[0] + ends[1], midpoint_px=(ends[0] - ends[1]) / 2, closed=closed)
 
 
-def _seen_to(seen: np.ndarray, xs: np.ndarray, ys: np.ndarray, length_px: float) -> bool:
-    """Whether every sample of a line (sampled every CHORD_STEP_PX) up to `length_px` lies on a seen pixel."""
-    n = min(len(xs), int(length_px / CHORD_STEP_PX) + 1)
-    cols, rows = np.rint(xs[:n]).astype(int), np.rint(ys[:n]).astype(int)
+def _confirmed(seen: np.ndarray, xs: np.ndarray, ys: np.ndarray, heights: np.ndarray, end_px: float, level: float,
+               confirm_px: float) -> bool:
+    """Whether one side of a chord was measured in what the camera saw: at least half of the line up to its end is
+    seen (a band of missing depth across the object is guessed, not seen), and a seen reading below the pads' level
+    lies within `confirm_px` beyond the end (depth is often lost right at an object's edge; the surface beyond it
+    must still be seen before the view's edge, the frame's edge or a wider hole)."""
+    n_end = int(end_px / CHORD_STEP_PX) + 1
+    n_far = min(len(xs), int((end_px + confirm_px) / CHORD_STEP_PX) + 1)
+    cols, rows = np.rint(xs[:n_far]).astype(int), np.rint(ys[:n_far]).astype(int)
     inside = (cols >= 0) & (cols < seen.shape[1]) & (rows >= 0) & (rows < seen.shape[0])
-    if not inside.all():
+    looked = np.zeros(n_far, bool)
+    looked[inside] = seen[rows[inside], cols[inside]]
+    if looked[:n_end].mean() < 0.5:
         return False
-    return bool(seen[rows, cols].all())
+    beyond = looked[n_end:] & (heights[n_end:n_far] < level)
+    return bool(beyond.any())

@@ -213,7 +213,8 @@ def candidates(
             if height_m is None:
                 raise ValueError("measure_width needs the relief: the heights above the support (view or height_m)")
             chord = measure_chord(height_m, r, c, angle, unit, gripper.jaw_reach_m, gripper.pad_gap_m * px_per_m,
-                                  None if view is None else view.seen)
+                                  None if view is None else view.seen,
+                                  (gripper.opening_margin_m / 2 + gripper.finger_thickness_m) * px_per_m)
         if chord is not None:
             u += chord.midpoint_px * math.cos(angle)
             v -= chord.midpoint_px * math.sin(angle)

@@ -1,0 +1,145 @@
+"""Real scenes, shipped models: every grasp the service calls valid is on an object, measured across it, and leaves
+the fingers room — with the floor beyond the table's edge, bin walls, a tilted camera, missing depth, a neighbour,
+an object cut by the view's edge and a wrong depth unit. Each scene here was answered with confident valid grasps
+on the floor, the bare table or a cut edge before the support fit and the validity rules."""
+
+from __future__ import annotations
+
+import base64
+
+import cv2
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from service.app import create_app
+from service.settings import DEFAULT_MODEL_DIR, Settings
+from tests.real_scenes import INTRINSICS, Box, Scene, camera_pose, render_depth
+
+TARGET = (0.5, 0.0, 0.0)
+TOP = camera_pose(TARGET, 0.45)
+BOX = Box(0.5, 0.0)
+
+
+@pytest.fixture(scope="module")
+def client():
+    with TestClient(create_app(Settings(model_dir=DEFAULT_MODEL_DIR, warmup_runs=1))) as c:
+        yield c
+
+
+def ask(client, depth: np.ndarray, T: np.ndarray, scale: float = 0.001, **options) -> list[dict]:
+    png = cv2.imencode(".png", np.clip(np.round(depth / scale), 0, 65535).astype(np.uint16))[1].tobytes()
+    body = {"depth": {"data": base64.b64encode(png).decode(), "encoding": "png", "depth_scale": scale},
+            "intrinsics": INTRINSICS, "extrinsics": T.tolist(),
+            "options": {"top_k": 5, "mode": "depth", "max_width_m": 0.06, **options}}
+    r = client.post("/grasp", json=body)
+    assert r.status_code == 200, r.text
+    return r.json()["grasps"]
+
+
+def problems(grasps: list[dict], targets: list[Box], others: list[Box] = ()) -> list[str]:
+    """What is wrong with the valid grasps: off every target, a width off the target's chord, or a finger (1.5 cm
+    beyond the contact, where a hand opened 2 cm wider than the chord puts its pad) on another box."""
+    found = []
+    for k, g in enumerate(grasps):
+        if not g["valid"]:
+            continue
+        r = g["robot"]
+        on = [b for b in targets if b.holds(r["x"], r["y"])]
+        if not on or r["z"] < 0.005:
+            found.append(f"#{k} valid off the object at ({r['x']:.3f}, {r['y']:.3f}, {r['z']:.3f})")
+            continue
+        if abs(r["width_m"] - on[0].chord(r["yaw"])) > 0.005:
+            found.append(f"#{k} width {r['width_m']:.3f} m across a {on[0].chord(r['yaw']):.3f} m chord")
+        for side in (1, -1):
+            reach = side * (r["width_m"] / 2 + 0.015)
+            finger = (r["x"] + reach * np.cos(r["yaw"]), r["y"] + reach * np.sin(r["yaw"]))
+            if any(o.holds(*finger, margin=0.0) for o in [*others, *[b for b in targets if b not in on]]):
+                found.append(f"#{k} a finger lands on a neighbour")
+    return found
+
+
+def assert_trustworthy(grasps: list[dict], targets: list[Box], others: list[Box] = (), must_find: bool = True):
+    assert not problems(grasps, targets, others), problems(grasps, targets, others)
+    if must_find:
+        assert any(g["valid"] for g in grasps), [g["reason"] for g in grasps]
+
+
+def test_no_valid_grasp_on_the_bare_table_beside_a_box(client):
+    grasps = ask(client, render_depth(Scene([BOX]), TOP), TOP)
+    assert_trustworthy(grasps, [BOX])
+    assert {g["reason"] for g in grasps if not g["valid"]} <= {"no_object", "edge", "collision", "too_wide"}
+
+
+@pytest.mark.parametrize("edge_m", [0.085, 0.065])
+def test_the_floor_beyond_the_table_edge_is_never_grasped_nor_hides_the_box(client, edge_m):
+    scene = Scene([BOX], table_max_x=0.5 + edge_m)
+    assert_trustworthy(ask(client, render_depth(scene, TOP), TOP), [BOX])
+
+
+def test_in_a_bin_the_box_is_grasped_not_the_walls(client):
+    walls = [Box(0.385, 0.0, 0.01, 0.24, 0.10), Box(0.615, 0.0, 0.01, 0.24, 0.10),
+             Box(0.5, -0.125, 0.24, 0.01, 0.10), Box(0.5, 0.125, 0.24, 0.01, 0.10)]
+    inside = {"min": [0.395, -0.115, -0.05], "max": [0.605, 0.115, 0.5]}
+    grasps = ask(client, render_depth(Scene([BOX], walls=walls), TOP), TOP, workspace=inside)
+    assert_trustworthy(grasps, [BOX], walls)
+
+
+@pytest.mark.parametrize("tilt_deg", [20.0, 30.0])
+def test_a_tilted_camera_grasps_the_box_only(client, tilt_deg):
+    T = camera_pose(TARGET, 0.50, tilt_deg)
+    assert_trustworthy(ask(client, render_depth(Scene([BOX]), T, seed=int(tilt_deg)), T), [BOX])
+
+
+def test_a_band_of_missing_depth_across_the_box_is_not_grasped_as_if_seen(client):
+    depth = render_depth(Scene([BOX]), TOP)
+    depth[225:255] = 0.0
+    assert_trustworthy(ask(client, depth, TOP), [BOX])
+
+
+def test_fingers_never_land_on_a_neighbour(client):
+    neighbour = Box(0.555, 0.0275, 0.04, 0.045)  # 1.5 cm beside the box's upper half
+    grasps = ask(client, render_depth(Scene([BOX, neighbour]), TOP), TOP)
+    assert_trustworthy(grasps, [BOX, neighbour])
+
+
+@pytest.mark.parametrize("offset_m", [0.11, 0.14])
+def test_a_box_cut_by_the_view_edge_is_never_grasped_across_the_cut(client, offset_m):
+    box = Box(0.5 + offset_m, 0.0)
+    assert_trustworthy(ask(client, render_depth(Scene([box]), TOP), TOP), [box], must_find=False)
+
+
+def test_a_tall_object_is_measured_at_its_top_not_where_the_relief_clips(client):
+    tall = Box(0.5, 0.0, 0.05, 0.08, 0.15)
+    grasps = ask(client, render_depth(Scene([tall]), TOP), TOP, max_width_m=0.07)
+    assert_trustworthy(grasps, [tall])
+
+
+def test_a_depth_unit_ten_times_too_small_is_refused_naming_the_scale(client):
+    depth = render_depth(Scene([BOX]), TOP)
+    png = cv2.imencode(".png", np.round(depth * 10000).astype(np.uint16))[1].tobytes()  # 0.1 mm units
+    body = {"depth": {"data": base64.b64encode(png).decode(), "encoding": "png", "depth_scale": 0.001},
+            "intrinsics": INTRINSICS, "extrinsics": TOP.tolist(), "options": {"top_k": 5}}
+    r = client.post("/grasp", json=body)
+    assert r.status_code == 422
+    error = r.json()["error"]
+    assert error["field"] == "depth.depth_scale" and "0.0001" in error["message"]
+
+
+def test_a_gripper_from_the_request_changes_what_fits(client):
+    depth = render_depth(Scene([BOX]), TOP)
+    narrow = ask(client, depth, TOP, max_width_m=None, gripper={"preset": "panda", "max_opening_m": 0.05})
+    assert all(g["reason"] == "too_wide" for g in narrow if g["robot"]["width_m"] > 0.03 + 1e-6 and
+               g["reason"] not in ("no_object", "edge", "collision"))
+    assert not any(g["valid"] and g["robot"]["width_m"] > 0.03 for g in narrow)
+    r = client.post("/grasp", json={"depth": {"data": "", "encoding": "png"}, "intrinsics": INTRINSICS,
+                                    "options": {"gripper": {"preset": "schunk"}}})
+    assert r.status_code == 422 and "gripper" in r.json()["error"]["field"]
+
+
+def test_valid_grasps_come_first_ranked_by_the_figure_reported(client):
+    grasps = ask(client, render_depth(Scene([BOX]), TOP), TOP)
+    flags = [g["valid"] for g in grasps]
+    assert flags == sorted(flags, reverse=True)
+    valid = [g["ranking"] for g in grasps if g["valid"]]
+    assert valid == sorted(valid, reverse=True)
