@@ -19,6 +19,8 @@ from service.gripper import Gripper
 from service.preprocess import View
 
 FINGER_STEP_PX = 1.0  # the finger's footprint is sampled every model pixel
+COLLISION_MIN_PX = 6  # so many footprint samples above the pads' level make a collision (a few are noise spikes)
+GAP_RUN_PX = 3  # a line has left the grasped object after this many seen samples in a row below the pads' level
 
 
 def centre_height_m(height_m: np.ndarray, u: float, v: float) -> float:
@@ -32,22 +34,38 @@ def centre_height_m(height_m: np.ndarray, u: float, v: float) -> float:
 
 def finger_reason(view: View, u: float, v: float, angle: float, width_px: float, level_m: float,
                   gripper: Gripper, px_per_m: float) -> str | None:
-    """`collision` when seen relief above the pads' level lies where a finger goes down, `edge` when a finger's
-    place is outside the view; None when both places are free. Unseen pixels inside the view say nothing."""
+    """`collision` when other relief above the pads' level lies where a finger goes down, `edge` when a finger's
+    place is outside the view; None when both places are free.
+
+    Each finger's place is followed outwards from the contact along lines `pad_width_m` across: relief counts once
+    the line has dropped below the pads' level for GAP_RUN_PX samples in a row (so it is something else — a
+    neighbour, a wall — not the grasped object's own part that the pad meets, nor a noisy reading at its edge).
+    Unseen pixels say nothing, and fewer than COLLISION_MIN_PX samples are read as the depth noise spikes real
+    sensors (and the simulated one) leave at edges.
+    """
     height, seen = view.height_m, view.seen
     rows, cols = height.shape
     ax, ay = math.cos(angle), -math.sin(angle)
     start = width_px / 2 + gripper.opening_margin_m / 2 * px_per_m
-    along = start + np.arange(0.0, gripper.finger_thickness_m * px_per_m + 1e-9, FINGER_STEP_PX)
+    along = np.arange(width_px / 2, start + gripper.finger_thickness_m * px_per_m + 1e-9, FINGER_STEP_PX)
     half = gripper.pad_width_m / 2 * px_per_m
     across = np.arange(-half, half + 1e-9, FINGER_STEP_PX)
+    in_place = along >= start
     for side in (1.0, -1.0):
-        a, c = np.meshgrid(side * along, across, indexing="ij")
+        c, a = np.meshgrid(across, side * along, indexing="ij")  # [line across, step outwards]
         xs, ys = np.rint(u + a * ax - c * ay).astype(int), np.rint(v + a * ay + c * ax).astype(int)
-        if xs.min() < 0 or ys.min() < 0 or xs.max() >= cols or ys.max() >= rows:
+        if xs[:, in_place].min() < 0 or ys[:, in_place].min() < 0 or xs.max() >= cols or ys.max() >= rows:
             return "edge"
-        looked = seen[ys, xs]
-        if looked.any() and float(height[ys, xs][looked].max()) > level_m:
+        xs, ys = np.clip(xs, 0, cols - 1), np.clip(ys, 0, rows - 1)
+        h, looked = height[ys, xs], seen[ys, xs]
+        below = looked & (h < level_m)
+        run = np.ones_like(below)
+        for k in range(GAP_RUN_PX):  # run[:, i]: samples i - GAP_RUN_PX + 1 .. i are all below
+            run[:, k:] &= below[:, : below.shape[1] - k]
+            run[:, :k] = False
+        left_object = np.cumsum(run, axis=1) > 0
+        other = left_object & looked & (h > level_m) & in_place[None, :]
+        if int(other.sum()) >= COLLISION_MIN_PX:
             return "collision"
     return None
 

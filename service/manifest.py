@@ -3,7 +3,7 @@
 It is the only contract between training (`model_export`) and serving (`service`): the service reads nothing
 else about a model. It records how inputs must be prepared, how outputs are decoded, what data the network was
 trained on and the figures it measured, plus the sha256 that ties the manifest to one exact ONNX file.
-Plain dataclasses and JSON only: no FastAPI, onnxruntime or torch here.
+Dataclasses validated with pydantic on load; no FastAPI, onnxruntime or torch here.
 """
 
 from __future__ import annotations
@@ -13,6 +13,8 @@ import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+from pydantic import TypeAdapter, ValidationError
 
 from service.postprocess import PostprocessConfig
 from service.preprocess import PreprocessConfig
@@ -34,6 +36,21 @@ def sha256_file(path: str | Path) -> str:
 
 class ManifestError(ValueError):
     """A manifest that cannot be trusted: missing fields, unknown mode, or a checksum that does not match."""
+
+
+def _validated(config: type, data: Any, section: str) -> Any:
+    """A preprocess / postprocess section as its dataclass, its fields' types and rules checked by pydantic."""
+    if not isinstance(data, dict):
+        raise ManifestError(f"{section} must be an object")
+    unknown = sorted(set(data) - set(config.__dataclass_fields__))
+    if unknown:
+        raise ManifestError(f"unknown {section} fields {unknown}")
+    try:
+        return TypeAdapter(config).validate_python(data)
+    except ValidationError as exc:
+        first = exc.errors(include_url=False)[0]
+        where = ".".join(str(p) for p in (section, *first["loc"]))
+        raise ManifestError(f"bad manifest field {where}: {first['msg']}") from exc
 
 
 @dataclass
@@ -79,17 +96,18 @@ class Manifest:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Manifest:
-        try:
-            kwargs = dict(data)
-            kwargs["preprocess"] = PreprocessConfig.from_dict(kwargs.get("preprocess", {}))
-            kwargs["postprocess"] = PostprocessConfig.from_dict(kwargs.get("postprocess", {}))
-            known = cls.__dataclass_fields__
-            unknown = sorted(set(kwargs) - set(known))
-            if unknown:
-                raise ManifestError(f"unknown manifest fields {unknown}")
-            return cls(**kwargs)
-        except TypeError as exc:
-            raise ManifestError(f"bad manifest: {exc}") from exc
+        """Every field checked against its type (pydantic) and its section's own rules; a bad manifest is a
+        ManifestError naming the field, e.g. `postprocess.quality_knots`."""
+        kwargs = dict(data)
+        for section, config in (("preprocess", PreprocessConfig), ("postprocess", PostprocessConfig)):
+            kwargs[section] = _validated(config, kwargs.get(section, {}), section)
+        unknown = sorted(set(kwargs) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise ManifestError(f"unknown manifest fields {unknown}")
+        missing = sorted(k for k in ("name", "mode", "onnx_file", "sha256") if k not in kwargs)
+        if missing:
+            raise ManifestError(f"manifest lacks {missing}")
+        return cls(**kwargs)
 
     @classmethod
     def load(cls, path: str | Path) -> Manifest:

@@ -46,6 +46,14 @@ class PostprocessConfig:
     # executed in simulation (`sim_harness calibrate`); the reported quality is Q read through them. None: Q as is.
     quality_knots: tuple[tuple[float, float], ...] | None = None
 
+    def __post_init__(self) -> None:
+        knots = self.quality_knots
+        if knots is not None:
+            raw, calibrated = np.array(knots, float).reshape(-1, 2).T
+            if len(raw) < 2 or (np.diff(raw) <= 0).any() or (np.diff(calibrated) < 0).any():
+                raise ValueError("quality_knots must be two or more (Q, probability) pairs, Q increasing and the "
+                                 "probability never decreasing")
+
     def to_dict(self) -> dict:
         data = asdict(self)
         if self.quality_knots is not None:

@@ -11,6 +11,18 @@ const COLUMNS = [  // grasp table after rank, quality, valid and reason: [field 
   ["robot.x", "x", 3], ["robot.y", "y", 3], ["robot.z", "z", 3], ["robot.yaw", "yaw rad", 3],
   ["robot.width_m", "width m", 3],
 ];
+// What each reason of an invalid grasp means (the API's `reason`), shown when the pointer rests on it.
+const REASONS = {
+  no_support: "no surface found under the scene to stand objects on",
+  no_object: "bare table, floor or padding under the centre: nothing to grasp",
+  edge: "the chord or a finger runs into the view's edge, the frame's edge or missing depth",
+  collision: "a finger, opened and lowered, would land on other relief (a neighbour, a wall)",
+  no_depth: "no depth reading near the centre",
+  too_wide: "wider than the gripper opens",
+  outside_roi: "outside the requested roi",
+  outside_workspace: "outside the requested workspace",
+  below_table: "not above table_z",
+};
 // A few stops of matplotlib's inferno, for the Q map (dark: no grasp, bright: best).
 const INFERNO = [[0, 0, 4], [87, 16, 110], [188, 55, 84], [249, 142, 9], [252, 255, 164]];
 
@@ -280,6 +292,7 @@ function fillGrasps(grasps, frame) {
     cell(row, grasp.quality.toFixed(3), "quality");
     cell(row, grasp.valid ? "yes" : "no", "valid");
     cell(row, grasp.reason ?? "", "reason");
+    if (grasp.reason) row.lastChild.title = REASONS[grasp.reason] ?? grasp.reason;
     for (const [field, , digits] of COLUMNS) {
       const value = field.split(".").reduce((part, key) => part[key], grasp);
       cell(row, value.toFixed(digits), field);

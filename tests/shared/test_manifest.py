@@ -45,3 +45,22 @@ def test_unknown_mode_and_fields_are_rejected(tmp_path):
 def test_onnx_path_never_leaves_the_manifest_folder(tmp_path):
     m, _ = make(tmp_path, onnx_file="../../etc/passwd")
     assert m.onnx_path(tmp_path / "m.json") == tmp_path / "passwd"
+
+
+@pytest.mark.parametrize(("section", "field", "value", "named"), [
+    ("postprocess", "quality_knots", [[0.5, 0.2], [0.3, 0.4]], "quality_knots"),
+    ("postprocess", "q_sigma", "wide", "postprocess.q_sigma"),
+    ("preprocess", "support_band_m", [1], "preprocess.support_band_m"),
+    ("preprocess", "plane_grid", 8, "plane_grid"),
+])
+def test_a_bad_section_field_is_a_load_error_naming_it(tmp_path, section, field, value, named):
+    m, _ = make(tmp_path)
+    data = m.to_dict()
+    data[section] = {**data[section], field: value}
+    with pytest.raises(ManifestError, match=named):
+        Manifest.from_dict(data)
+
+
+def test_the_view_constants_travel_in_the_manifest(tmp_path):
+    m, _ = make(tmp_path, preprocess=PreprocessConfig(kind="metric", support_band_m=0.006))
+    assert Manifest.from_dict(m.to_dict()).preprocess.support_band_m == 0.006

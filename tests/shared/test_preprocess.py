@@ -113,3 +113,23 @@ def test_flat_table_noise_is_not_stretched_to_full_range():
     flat = (0.5 + rng.normal(0, 0.001, (304, 304))).astype(np.float32)
     out = normalise_depth(flat, CFG)
     assert out.std() < 0.15
+
+
+def test_the_support_is_the_table_not_the_floor_beyond_its_edge_nor_padding():
+    from service.preprocess import Crop, depth_view, fit_support
+
+    cfg = PreprocessConfig(kind="metric")
+    rows = cols = 96
+    depth = np.full((rows, cols), 0.45, np.float32)
+    depth[:, 70:] = 1.15  # the floor 70 cm below the table, beyond its edge
+    depth[40:56, 40:52] = 0.42  # a box
+    seen = np.ones_like(depth, bool)
+    support = fit_support(depth, seen, 0.45, cfg, grid_px=2)
+    assert support.found and support.depth_at(10, 10) == pytest.approx(0.45, abs=1e-3)
+    # a tilted table, the crop half beyond the frame: the padding does not bend the fitted plane
+    v, u = np.mgrid[0:480, 0:640]
+    tilted = (1.0 / (1 / 0.5 + 2e-4 * (v - 240))).astype(np.float32)
+    crop = Crop(-150, -150, 400, 304, 0.5)
+    _, view = depth_view(tilted, crop, cfg)
+    inside = view.seen
+    assert inside.mean() < 0.8 and np.abs(view.height_m[inside]).max() < 1e-3
