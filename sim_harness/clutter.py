@@ -18,7 +18,7 @@ Every round's scene is seeded by (seed, round) alone, so all heights meet the sa
 (seed, round, height). A round's lines are written to rounds.jsonl together once it ends, so an interrupted run
 resumes at the first round not in the file. Output: rounds.jsonl (one line per grasp attempt or refusal),
 summary.json, clutter.png, and failures/ (the frame the planner saw, RGB and depth, with the executed grasp drawn,
-for each failed grasp).
+for each failed grasp; with the grasps it was refused on, for each refusal).
 """
 from __future__ import annotations
 
