@@ -18,7 +18,7 @@ from service.settings import DEFAULT_MODEL_DIR
 
 BENCHMARKS = {
     "stages": ("bench.stages", "where the time of one request goes: decode, preprocess, inference, "
-                               "postprocess, geometry, serialisation; and the HTTP overhead, profiled"),
+                               "postprocess (with validity), serialisation; and the HTTP overhead, profiled"),
     "ladder": ("bench.ladder", "raw session.run -> in-process pipeline -> HTTP multipart -> HTTP JSON, plus "
                                "torch eager and int8, at concurrency 1, 2, 4, 8; server CPU and RSS; the goal "
                                "ratios; latency-vs-concurrency PNG"),

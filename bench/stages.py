@@ -2,7 +2,7 @@
 
 In-process, each stage of `service.pipeline` is called on its own and timed with perf_counter: body parsing,
 image decoding, preprocessing (with its depth resample / inpaint / normalise parts), inference, postprocessing
-(decoding the maps), geometry (camera and robot frames) and JSON serialisation. Over HTTP, the client's latency is
+(decoding the maps, validity, camera and robot frames) and JSON serialisation. Over HTTP, the client's latency is
 set against the planning time the service reports (`timing_ms.total`, body received -> 5D grasp); the rest is
 HTTP: receiving the body, routing, middleware, the thread hand-off and sending the answer. A second server runs
 under cProfile, which profiles its main thread only, i.e. exactly the event loop that does the HTTP work while
@@ -30,13 +30,13 @@ from bench.report import PressureWindow, latency_summary, table, write_result
 from bench.server import ServiceProcess
 from service.body import parse_body
 from service.decode import decode_depth, decode_rgb
-from service.pipeline import decode_frame, frame_grasps, grasp_json, model_input
-from service.preprocess import crop_resize, inpaint_depth, normalise_depth, relief, resample_depth
+from service.pipeline import decode_frame, frame_grasps, model_input
+from service.preprocess import crop_resize, depth_view, inpaint_depth, resample_depth
 from service.registry import Registry
 from service.settings import Settings
 
-STAGES = ("parse", "decode", "preprocess", "inference", "postprocess", "geometry", "serialise")
-PREPROCESS_PARTS = ("depth_resample", "depth_inpaint", "depth_normalise", "rgb_resize")
+STAGES = ("parse", "decode", "preprocess", "inference", "postprocess", "serialise")
+PREPROCESS_PARTS = ("depth_resample", "depth_inpaint", "depth_view", "rgb_resize")
 # the service's decoders against OpenCV's alone, on the same bytes (PNG frames take `service.png`'s fast path)
 DECODE_PARTS = ("depth_decode", "depth_decode_opencv", "rgb_decode", "rgb_decode_opencv")
 
@@ -58,14 +58,13 @@ def time_request(registry: Registry, body: bytes, content_type: bytes, side: Thr
     frame = decode_frame(req, settings, side)
     model = registry.choose(req.options.mode, frame.rgb is not None)
     lap("decode")
-    x, crop = model_input(frame, model)
+    x, view = model_input(frame, model)
+    crop = view.crop
     lap("preprocess")
     out = model.infer(x[None])
     lap("inference")
-    pixel = frame_grasps(out, x, model, crop, req.options.top_k, req.options.min_quality)
-    lap("postprocess")
-    grasps = [grasp_json(g, frame, settings.depth_window_px) for g in pixel]
-    lap("geometry")
+    _, grasps = frame_grasps(out, model, view, frame, req.options.gripper_geometry(), settings.depth_window_px)
+    lap("postprocess")  # decoding, chords, validity and geometry: done together, one candidate at a time
     m = model.manifest
     json.dumps({"grasps": grasps, "frame": "base", "model": {"name": m.name, "sha256": m.sha256}, "timing_ms": ms})
     lap("serialise")
@@ -75,11 +74,11 @@ def time_request(registry: Registry, body: bytes, content_type: bytes, side: Thr
     small = resample_depth(frame.depth_m, crop)
     ms["depth_resample"] = (time.perf_counter() - t) * 1000.0
     t = time.perf_counter()
-    filled = inpaint_depth(small, cfg.inpaint_radius_px)
+    inpaint_depth(small, cfg.inpaint_radius_px)
     ms["depth_inpaint"] = (time.perf_counter() - t) * 1000.0
     t = time.perf_counter()
-    relief(filled, crop.z_ref, cfg) if cfg.kind == "metric" else normalise_depth(filled, cfg)
-    ms["depth_normalise"] = (time.perf_counter() - t) * 1000.0
+    depth_view(frame.depth_m, crop, cfg)
+    ms["depth_view"] = (time.perf_counter() - t) * 1000.0  # resample, support fit, inpaint and relief together
     t = time.perf_counter()
     if frame.rgb is not None:
         crop_resize(frame.rgb, crop)

@@ -19,9 +19,9 @@ def run_bench(name: str, model_dir: Path, out: Path, *extra: str) -> dict:
 def test_stages_splits_the_request_and_profiles_the_event_loop(model_dir: Path, tmp_path: Path) -> None:
     result = run_bench("stages", model_dir, tmp_path)
     stages = result["in_process"]["multipart"]
-    assert {"parse", "decode", "preprocess", "inference", "postprocess", "geometry", "serialise"} <= set(stages)
+    assert {"parse", "decode", "preprocess", "inference", "postprocess", "serialise"} <= set(stages)
     assert sum(stages[s]["share"] for s in ("parse", "decode", "preprocess", "inference", "postprocess",
-                                            "geometry", "serialise")) == pytest.approx(1.0, abs=0.01)
+                                            "serialise")) == pytest.approx(1.0, abs=0.01)
     assert {"depth_decode", "depth_decode_opencv", "rgb_decode", "rgb_decode_opencv"} <= set(stages)
     assert result["http"]["json"]["client"]["n"] >= 10
     assert result["event_loop_profile"]["top_by_tottime"]
