@@ -50,9 +50,9 @@ class PostprocessConfig:
         knots = self.quality_knots
         if knots is not None:
             raw, calibrated = np.array(knots, float).reshape(-1, 2).T
-            if len(raw) < 2 or (np.diff(raw) <= 0).any() or (np.diff(calibrated) < 0).any():
-                raise ValueError("quality_knots must be two or more (Q, probability) pairs, Q increasing and the "
-                                 "probability never decreasing")
+            in_range = ((raw >= 0) & (raw <= 1) & (calibrated >= 0) & (calibrated <= 1)).all()
+            if len(raw) < 1 or not in_range or (np.diff(raw) < 0).any() or (np.diff(calibrated) < 0).any():
+                raise ValueError("quality_knots must be (Q, probability) pairs in [0, 1], neither ever decreasing")
 
     def to_dict(self) -> dict:
         data = asdict(self)
