@@ -15,21 +15,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from service.camera import Pinhole
 from service.postprocess import PixelGrasp, wrap_angle
 from service.preprocess import valid_depth_mask
 
 RIGID_TOL = 1e-3
-
-
-@dataclass(frozen=True)
-class Pinhole:
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
-    def deproject(self, u: float, v: float, z: float) -> np.ndarray:
-        return np.array([(u - self.cx) * z / self.fx, (v - self.cy) * z / self.fy, z])
 
 
 @dataclass(frozen=True)

@@ -23,9 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from client import GraspClient
+from service.launcher import ServiceProcess
 from service.postprocess import calibrated_quality
 from sim_harness.dataset import image_stem
-from sim_harness.trials import TrialConfig, serve
+from sim_harness.trials import TrialConfig
 from sim_harness.verify import split_indices, verify
 
 BINS = (0.0, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 1.0)  # reliability table
@@ -150,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
     shutil.rmtree(raw_models, ignore_errors=True)
     uncalibrated_copy(args.models, raw_models)
     with ExitStack() as stack:
-        url = stack.enter_context(serve(str(raw_models), args.out / "service.log"))
+        url = stack.enter_context(ServiceProcess(raw_models, args.out / "service.log")).url
         client = stack.enter_context(GraspClient(url, timeout=120.0))
         verified = verify(client, args.data, indices, args.mode, args.opening_margin)
     records = [r for r in verified if r["quality"] is not None]  # images with no valid grasp have no Q to fit

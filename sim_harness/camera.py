@@ -1,44 +1,31 @@
 """A simulated RGB-D camera like the Intel RealSense SR300 (640x480, fx ~ 474, fy ~ 471).
 
-Renders through `Physics.render` with an OpenGL projection built from the pinhole intrinsics, so a
-point projects to the same pixel in the image and with the written `Intrinsics`; depth is linearised
-with the projection's own near/far, which gives depth along the optical axis (not ray length).
+Renders through `Physics.render` with an OpenGL projection built from the pinhole intrinsics
+(`service.camera.Pinhole`, the service's own camera model), so a point projects to the same pixel in the image
+and with the written intrinsics; depth is linearised with the projection's own near/far, which gives depth along
+the optical axis (not ray length).
 Frames follow the project conventions: camera = optical frame (x right, y down, z forward) and
 `T_base_camera` maps camera points to the base frame. Depth noise is applied elsewhere (`noise.py`).
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
+from service.camera import Pinhole
 from sim_harness.physics import Physics
 
 # Optical frame -> OpenGL camera frame (x right, y up, looking along -z).
 _OPTICAL_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
 
 
-@dataclass(frozen=True)
-class Intrinsics:
-    """Pinhole intrinsics in pixels, principal point with the top-left pixel centre at (0, 0)."""
-
-    fx: float = 474.0
-    fy: float = 471.0
-    cx: float = 320.0
-    cy: float = 240.0
-    width: int = 640
-    height: int = 480
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    def matrix(self) -> np.ndarray:
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+SR300 = Pinhole(fx=474.0, fy=471.0, cx=320.0, cy=240.0, width=640, height=480)  # nominal: the training camera
 
 
 @dataclass(frozen=True)
 class CameraConfig:
-    intrinsics: Intrinsics = Intrinsics()
+    intrinsics: Pinhole = SR300
     near_m: float = 0.05
     far_m: float = 2.0
     shadow: bool = True
@@ -51,7 +38,7 @@ class Frame:
     rgb: np.ndarray  # H x W x 3 uint8, R, G, B
     depth_m: np.ndarray  # H x W float32, along the optical axis, clean
     segmentation: np.ndarray  # H x W int32, PyBullet body id per pixel (-1: nothing)
-    intrinsics: Intrinsics
+    intrinsics: Pinhole
     T_base_camera: np.ndarray  # 4 x 4
 
 
@@ -76,7 +63,7 @@ def look_at_pose(target: np.ndarray, height_m: float, tilt_rad: float = 0.0, til
     return T
 
 
-def projection_matrix(intr: Intrinsics, near_m: float, far_m: float) -> np.ndarray:
+def projection_matrix(intr: Pinhole, near_m: float, far_m: float) -> np.ndarray:
     """OpenGL projection of a pinhole camera, for pixel centres at integer (u, v).
 
     The +1 on cy is TinyRenderer's row flip (row = H - 1 - y), measured with markers to < 0.1 px.
@@ -95,21 +82,17 @@ def linearise_depth(buffer: np.ndarray, near_m: float, far_m: float) -> np.ndarr
     return (far_m * near_m / (far_m - (far_m - near_m) * buffer)).astype(np.float32)
 
 
-def project(points_base: np.ndarray, intr: Intrinsics, T_base_camera: np.ndarray) -> np.ndarray:
+def project(points_base: np.ndarray, intr: Pinhole, T_base_camera: np.ndarray) -> np.ndarray:
     """Base-frame points N x 3 -> pixels N x 2 (u, v) and their depth N, stacked as N x 3."""
     pts = np.atleast_2d(points_base)
-    cam = (np.linalg.inv(T_base_camera) @ np.c_[pts, np.ones(len(pts))].T).T[:, :3]
-    u = intr.fx * cam[:, 0] / cam[:, 2] + intr.cx
-    v = intr.fy * cam[:, 1] / cam[:, 2] + intr.cy
-    return np.c_[u, v, cam[:, 2]]
+    return intr.project((np.linalg.inv(T_base_camera) @ np.c_[pts, np.ones(len(pts))].T).T[:, :3])
 
 
-def deproject(u: np.ndarray, v: np.ndarray, depth_m: np.ndarray, intr: Intrinsics,
+def deproject(u: np.ndarray, v: np.ndarray, depth_m: np.ndarray, intr: Pinhole,
               T_base_camera: np.ndarray) -> np.ndarray:
-    """Pixels and depths -> base-frame points N x 3, by the conventions' pinhole model."""
-    u, v, z = (np.atleast_1d(np.asarray(a, float)) for a in (u, v, depth_m))
-    cam = np.c_[(u - intr.cx) * z / intr.fx, (v - intr.cy) * z / intr.fy, z, np.ones_like(z)]
-    return (T_base_camera @ cam.T).T[:, :3]
+    """Pixels and depths -> base-frame points N x 3: the harness knows where its camera is, the service may not."""
+    cam = intr.deproject(*(np.atleast_1d(np.asarray(a, float)) for a in (u, v, depth_m)))
+    return cam @ T_base_camera[:3, :3].T + T_base_camera[:3, 3]
 
 
 def render(physics: Physics, T_base_camera: np.ndarray, config: CameraConfig = CameraConfig(),

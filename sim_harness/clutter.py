@@ -42,6 +42,7 @@ from sim_harness.camera import Frame, look_at_pose, render
 from sim_harness.clutter_scene import SCENE_KINDS, ClutterSceneConfig, build_clutter, inside_workspace
 from sim_harness.objects import LoadedObject, ObjectSpec, object_set
 from sim_harness.oracle import OracleService
+from sim_harness.planner import add_planner_arguments, open_planner, planner_name
 from sim_harness.report import FAILURE_CAUSES, failure_cause, wilson_interval
 from sim_harness.robot import ROBOT_KINDS, Robot, make_robot
 from sim_harness.scene import _settle
@@ -52,7 +53,6 @@ from sim_harness.trials import (
     add_resize_argument,
     centre_on_object,
     read_records,
-    serve,
     table_z_in_base,
 )
 
@@ -411,12 +411,7 @@ def run_clutter(client: GraspClient, specs: list[ObjectSpec], cfg: ClutterConfig
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of `python -m sim_harness clutter`."""
-    planner = parser.add_mutually_exclusive_group(required=True)
-    planner.add_argument("--server", help="URL of a running grasp service, e.g. http://127.0.0.1:8000")
-    planner.add_argument("--serve", metavar="MODEL_DIR",
-                         help="start `python -m service --models MODEL_DIR` on a free loopback port for the run")
-    planner.add_argument("--oracle", action="store_true",
-                         help="plan on the topmost object's true shape (no model): checks the benchmark itself")
+    add_planner_arguments(parser, "plan on the topmost object's true shape (no model): checks the benchmark itself")
     parser.add_argument("--objects", default="test",
                         help="object set as for trials (default test), or a folder of URDF/OBJ files (kept at "
                              "their native size)")
@@ -452,11 +447,7 @@ def run(args: argparse.Namespace) -> int:
     specs = object_set(args.objects, args.resize)
     args.out.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:
-        oracle = stack.enter_context(OracleService()) if args.oracle else None
-        if args.serve:
-            url = stack.enter_context(serve(args.serve, args.out / "service.log"))
-        else:
-            url = oracle.url if oracle is not None else args.server
+        url, oracle = open_planner(args, stack)
         client = stack.enter_context(GraspClient(url, timeout=args.timeout, wire=args.wire))
         lines = run_clutter(client, specs, cfg, args.out, oracle, args.gui)
     config = {"scene": cfg.scene, "objects_per_round": cfg.objects_per_round, "rounds": cfg.rounds,
@@ -464,7 +455,7 @@ def run(args: argparse.Namespace) -> int:
               "top_k": trial.top_k, "max_predictions": trial.max_predictions,
               "max_consecutive_failures": cfg.max_consecutive_failures, "lifted_m": cfg.lifted_m,
               "layout": asdict(cfg.layout), "objects": args.objects,
-              "resize_m": args.resize, "planner": "oracle" if args.oracle else args.serve or args.server}
+              "resize_m": args.resize, "planner": planner_name(args)}
     summary = summarise(lines, config, cfg.max_consecutive_failures)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
     plot(summary, args.out / "clutter.png")

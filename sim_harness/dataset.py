@@ -31,8 +31,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
+from service.camera import Pinhole
 from service.postprocess import wrap_angle
-from sim_harness.camera import CameraConfig, Frame, Intrinsics, deproject, look_at_pose, project, render
+from sim_harness.camera import CameraConfig, Frame, deproject, look_at_pose, project, render
 from sim_harness.grasp_sampling import ImageGrasp, SamplingConfig, sample_candidates
 from sim_harness.gripper import Gripper, GripperConfig
 from sim_harness.labelling import Labels, TrialConfig, label_grasps
@@ -205,7 +206,7 @@ class SceneGenerator:
         grasps = tested_grasps(labels, label_frame)
         write_json_atomic(scene_path(out, scene_index), {
             "scene": scene_index, "seed": seed, "object_ids": scene.object_ids, "object_set": cfg.objects,
-            "label_view": {"intrinsics": label_frame.intrinsics.to_dict(),
+            "label_view": {"intrinsics": asdict(label_frame.intrinsics),
                            "T_base_camera": label_frame.T_base_camera.tolist()},
             "candidates": {k: sum(g.kind == k for g in labels.grasps) for k in ("antipodal", "random")},
             "positives": int(sum(labels.success)),
@@ -237,7 +238,7 @@ class SceneGenerator:
         _write_rectangles(Path(f"{stem}cpos.txt"), positives, frame.intrinsics, finger)
         _write_rectangles(Path(f"{stem}cneg.txt"), negatives, frame.intrinsics, finger)
         meta = {
-            "intrinsics": frame.intrinsics.to_dict(),
+            "intrinsics": asdict(frame.intrinsics),
             "T_base_camera": frame.T_base_camera.tolist(),
             "height_m": height,
             "object_ids": scene.object_ids,
@@ -259,7 +260,7 @@ class SceneGenerator:
         return meta
 
 
-def _write_rectangles(path: Path, grasps: list[ImageGrasp], intr: Intrinsics, finger_width_m: float) -> None:
+def _write_rectangles(path: Path, grasps: list[ImageGrasp], intr: Pinhole, finger_width_m: float) -> None:
     lines = []
     for g in grasps:
         corners = g.corners(intr, finger_width_m)

@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from service.camera import Pinhole
 from service.geometry import metres_to_pixels, pixels_to_metres
 from service.postprocess import wrap_angle
-from sim_harness.camera import Intrinsics
 
 
 @dataclass(frozen=True)
@@ -54,11 +54,11 @@ class ImageGrasp:
     def axis(self) -> np.ndarray:
         return np.array([np.cos(self.angle), -np.sin(self.angle)])
 
-    def pixels(self, length_m: float, angle: float, intr: Intrinsics) -> float:
+    def pixels(self, length_m: float, angle: float, intr: Pinhole) -> float:
         """A metric length at the grasp depth along an image direction, in pixels."""
         return metres_to_pixels(length_m, angle, self.surface_depth_m, intr.fx, intr.fy)
 
-    def corners(self, intr: Intrinsics, finger_width_m: float, length_m: float | None = None) -> np.ndarray:
+    def corners(self, intr: Pinhole, finger_width_m: float, length_m: float | None = None) -> np.ndarray:
         """Cornell rectangle, 4 x 2 (x, y): corner0 -> corner1 is the opening (`length_m`, default the
         gripper's opening), corner1 -> corner2 the jaw."""
         a = self.axis()
@@ -84,7 +84,7 @@ def _surface_depth(depth_m: np.ndarray, u: float, v: float) -> float:
     return float(np.median(window))
 
 
-def antipodal_candidates(object_mask: np.ndarray, depth_m: np.ndarray, intr: Intrinsics, rng: np.random.Generator,
+def antipodal_candidates(object_mask: np.ndarray, depth_m: np.ndarray, intr: Pinhole, rng: np.random.Generator,
                          count: int, cfg: SamplingConfig = SamplingConfig()) -> list[ImageGrasp]:
     """Up to `count` antipodal grasps on one object's silhouette (bool mask)."""
     contours, _ = cv2.findContours(object_mask.astype(np.uint8), cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
@@ -141,7 +141,7 @@ def random_candidates(objects_mask: np.ndarray, depth_m: np.ndarray, rng: np.ran
             for i in picks]
 
 
-def sample_candidates(mask: np.ndarray, depth_m: np.ndarray, intr: Intrinsics, rng: np.random.Generator,
+def sample_candidates(mask: np.ndarray, depth_m: np.ndarray, intr: Pinhole, rng: np.random.Generator,
                       cfg: SamplingConfig = SamplingConfig()) -> list[ImageGrasp]:
     """Antipodal candidates shared among the objects of `mask` (values 1..K), then random ones."""
     labels = [k for k in np.unique(mask) if k > 0]

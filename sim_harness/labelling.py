@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from sim_harness.camera import Intrinsics, deproject
+from service.camera import Pinhole
+from sim_harness.camera import deproject
 from sim_harness.grasp_sampling import ImageGrasp
 from sim_harness.gripper import Gripper, tcp_pose
 from sim_harness.physics import Physics, Pose
@@ -46,13 +47,13 @@ class TrialResult:
     failure: str | None = None  # one of FAILURES when not a success: the stage the grasp was lost in
 
 
-def table_depth(u: float, v: float, intr: Intrinsics, T_base_camera: np.ndarray) -> float:
+def table_depth(u: float, v: float, intr: Pinhole, T_base_camera: np.ndarray) -> float:
     """Depth along the optical axis at which pixel (u, v)'s ray meets the table plane z = 0."""
-    ray = np.array([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, 1.0])
+    ray = intr.deproject(u, v, 1.0)
     return float(-T_base_camera[2, 3] / (T_base_camera[2, :3] @ ray))
 
 
-def grasp_pose(grasp: ImageGrasp, intr: Intrinsics, T_base_camera: np.ndarray, cfg: TrialConfig) -> Pose:
+def grasp_pose(grasp: ImageGrasp, intr: Pinhole, T_base_camera: np.ndarray, cfg: TrialConfig) -> Pose:
     """TCP pose in the base frame: fingertips `grasp_depth_m` beyond the surface, above the table."""
     tip_depth = min(grasp.surface_depth_m + cfg.grasp_depth_m,
                     table_depth(grasp.u, grasp.v, intr, T_base_camera) - cfg.table_clearance_m)
@@ -106,7 +107,7 @@ class Labels:
     retest_negative: list[bool]
 
 
-def label_grasps(physics: Physics, gripper: Gripper, state: int, grasps: Sequence[ImageGrasp], intr: Intrinsics,
+def label_grasps(physics: Physics, gripper: Gripper, state: int, grasps: Sequence[ImageGrasp], intr: Pinhole,
                  T_base_camera: np.ndarray, bodies: Sequence[int], rng: np.random.Generator, retests: int = 3,
                  cfg: TrialConfig = TrialConfig()) -> Labels:
     """Executes every candidate, then re-tests up to `retests` positives and negatives under perturbation."""

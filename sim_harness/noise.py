@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
-from sim_harness.camera import Intrinsics
+from service.camera import Pinhole
 
 
 @dataclass(frozen=True)
@@ -61,11 +61,11 @@ def axial_sigma_m(z_m: np.ndarray | float, cfg: NoiseConfig = NoiseConfig()) -> 
     return cfg.axial_coeff_per_m * np.square(z_m)
 
 
-def surface_angle(depth_m: np.ndarray, intr: Intrinsics) -> np.ndarray:
+def surface_angle(depth_m: np.ndarray, intr: Pinhole) -> np.ndarray:
     """Angle (rad) between each pixel's surface normal and its viewing ray, from the depth image."""
     h, w = depth_m.shape
     u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-    pts = np.dstack([(u - intr.cx) * depth_m / intr.fx, (v - intr.cy) * depth_m / intr.fy, depth_m])
+    pts = intr.deproject(u, v, depth_m)
     du = np.gradient(pts, axis=1)
     dv = np.gradient(pts, axis=0)
     n = np.cross(du, dv)
@@ -83,7 +83,7 @@ def _projector_shadow(depth_m: np.ndarray, cfg: NoiseConfig, max_px: int = 24) -
     return shadow
 
 
-def add_depth_noise(depth_m: np.ndarray, rgb: np.ndarray | None, intr: Intrinsics, rng: np.random.Generator,
+def add_depth_noise(depth_m: np.ndarray, rgb: np.ndarray | None, intr: Pinhole, rng: np.random.Generator,
                     cfg: NoiseConfig = NoiseConfig()) -> np.ndarray:
     """Noisy float32 depth in metres with 0 where the sensor gives no reading."""
     depth = depth_m.astype(np.float32)
@@ -125,7 +125,7 @@ def add_depth_noise(depth_m: np.ndarray, rgb: np.ndarray | None, intr: Intrinsic
     return noisy
 
 
-def synthetic_scene(height_m: float, intr: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+def synthetic_scene(height_m: float, intr: Pinhole) -> tuple[np.ndarray, np.ndarray]:
     """A table `height_m` below a top-down camera with a 4 x 10 x 3 cm box and a dark patch on it."""
     depth = np.full((intr.height, intr.width), height_m, np.float32)
     rgb = np.full((intr.height, intr.width, 3), 170, np.uint8)
@@ -137,7 +137,7 @@ def synthetic_scene(height_m: float, intr: Intrinsics) -> tuple[np.ndarray, np.n
     return depth, rgb
 
 
-def noise_curve(heights_m: np.ndarray, intr: Intrinsics, seed: int = 0,
+def noise_curve(heights_m: np.ndarray, intr: Pinhole, seed: int = 0,
                 cfg: NoiseConfig = NoiseConfig()) -> dict:
     """Measured sigma (on valid flat pixels) and missing fraction of `synthetic_scene` per height."""
     rng = np.random.default_rng(seed)

@@ -25,7 +25,8 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from sim_harness.camera import Frame, Intrinsics
+from service.camera import Pinhole
+from sim_harness.camera import Frame
 from sim_harness.dataset import image_stem, project_grasps, scene_path, scene_views, write_json_atomic
 from sim_harness.gripper import tcp_pose
 from sim_harness.labelling import execute_grasp, perturb
@@ -65,7 +66,7 @@ def view_robust(data: Path, index: int, grasps: list[dict], occlusion_m: float, 
     meta = json.loads(meta_path.read_text())
     depth = cv2.imread(str(stem.parent / meta["clean_depth"]), cv2.IMREAD_UNCHANGED)
     frame = Frame(np.zeros((*depth.shape, 3), np.uint8), depth, np.zeros(depth.shape, np.int32),
-                  Intrinsics(**meta["intrinsics"]), np.asarray(meta["T_base_camera"]))
+                  Pinhole(**meta["intrinsics"]), np.asarray(meta["T_base_camera"]))
     positives = [g for g in grasps if g["success"] and project_grasps([g], frame, occlusion_m)]  # cpos order
     widths = [round(g["width_m"], 6) for g in positives]
     if len(positives) != meta["n_pos"] or not np.allclose(widths, meta["positive_width_m"], rtol=0, atol=2e-6):

@@ -21,13 +21,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
-import socket
-import subprocess
-import sys
 import time
-from collections.abc import Iterator
-from contextlib import ExitStack, contextmanager
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -35,7 +30,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from client import Grasp, GraspClient, GraspResult, ServiceUnavailableError
+from client import Grasp, GraspClient, GraspResult
 from client.overlay import draw_grasps, save_png
 from sim_harness import labelling
 from sim_harness.camera import CameraConfig, look_at_pose, render
@@ -43,6 +38,7 @@ from sim_harness.noise import add_depth_noise
 from sim_harness.objects import ObjectLoader, ObjectSpec, TextureBank, object_set
 from sim_harness.oracle import OracleService, oracle_grasp
 from sim_harness.physics import Physics, PhysicsConfig, Pose
+from sim_harness.planner import add_planner_arguments, open_planner, planner_name
 from sim_harness.report import record_in_manifests, write_report
 from sim_harness.robot import ROBOT_KINDS, Robot, make_robot
 from sim_harness.scene import build_scene
@@ -138,7 +134,7 @@ class TrialRunner:
             if self.oracle is not None:
                 self.oracle.set_grasp(oracle_grasp(self.physics, body, robot.base))
             result = self.client.predict(
-                depth, frame.intrinsics.to_dict(), T_base_camera, None if self.cfg.mode == "depth" else frame.rgb,
+                depth, asdict(frame.intrinsics), T_base_camera, None if self.cfg.mode == "depth" else frame.rgb,
                 mode=self.cfg.mode, top_k=self.cfg.top_k, table_z=table_z, workspace=robot.workspace.to_wire(),
                 max_width_m=robot.max_opening_m - self.cfg.opening_margin_m)
             reasons = [self._rejection(g, robot, table_z) for g in result.grasps]
@@ -264,43 +260,6 @@ def run_trials(client: GraspClient, specs: list[ObjectSpec], cfg: TrialConfig, o
     return records
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@contextmanager
-def serve(model_dir: str, log_path: Path, ready_timeout_s: float = 120.0) -> Iterator[str]:
-    """`python -m service` on a free loopback port for the duration of the block; yields its URL."""
-    port = free_port()
-    url = f"http://127.0.0.1:{port}"
-    with log_path.open("w") as log:
-        proc = subprocess.Popen([sys.executable, "-m", "service", "--host", "127.0.0.1", "--port", str(port),
-                                 "--models", model_dir], stdout=log, stderr=subprocess.STDOUT)
-        try:
-            deadline = time.monotonic() + ready_timeout_s
-            with GraspClient(url) as probe:
-                while True:
-                    if proc.poll() is not None:
-                        raise RuntimeError(f"service exited with code {proc.returncode}; see {log_path}")
-                    try:
-                        probe.wait_until_ready(timeout_s=1.0)
-                        break
-                    except ServiceUnavailableError:
-                        if time.monotonic() > deadline:
-                            raise RuntimeError(f"service at {url} not ready in {ready_timeout_s:.0f} s; "
-                                               f"see {log_path}") from None
-            yield url
-        finally:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-
-
 def add_resize_argument(parser: argparse.ArgumentParser) -> None:
     """`--resize LO HI`, shared by the commands that take `--objects`."""
     parser.add_argument("--resize", type=float, nargs=2, metavar=("LO_M", "HI_M"),
@@ -310,12 +269,7 @@ def add_resize_argument(parser: argparse.ArgumentParser) -> None:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of `python -m sim_harness trials`."""
-    planner = parser.add_mutually_exclusive_group(required=True)
-    planner.add_argument("--server", help="URL of a running grasp service, e.g. http://127.0.0.1:8000")
-    planner.add_argument("--serve", metavar="MODEL_DIR",
-                         help="start `python -m service --models MODEL_DIR` on a free loopback port for the run")
-    planner.add_argument("--oracle", action="store_true",
-                         help="plan from the object's true shape (no model): checks robot, frames and client")
+    add_planner_arguments(parser, "plan from the object's true shape (no model): checks robot, frames and client")
     parser.add_argument("--objects", default="test",
                         help="object set: test (random_urdfs ids ending in 0, never trained on; default), shapes, "
                              "toys, random_urdfs_train, or a folder of URDF/OBJ files (kept at their native size)")
@@ -352,15 +306,11 @@ def run(args: argparse.Namespace) -> int:
     specs = object_set(args.objects, args.resize)
     args.out.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:
-        oracle = stack.enter_context(OracleService()) if args.oracle else None
-        if args.serve:
-            url = stack.enter_context(serve(args.serve, args.out / "service.log"))
-        else:
-            url = oracle.url if oracle is not None else args.server
+        url, oracle = open_planner(args, stack)
         client = stack.enter_context(GraspClient(url, timeout=args.timeout, wire=args.wire))
         records = run_trials(client, specs, cfg, args.out, oracle, args.snapshots, args.gui)
     config = {**asdict(cfg), "objects": args.objects, "resize_m": args.resize,
-              "planner": "oracle" if args.oracle else args.serve or args.server}
+              "planner": planner_name(args)}
     summary = write_report(records, args.out, config)
     if args.record and args.serve:
         print("closed-loop figures recorded in", record_in_manifests(summary, Path(args.serve), args.objects))

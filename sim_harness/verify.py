@@ -34,8 +34,8 @@ from sim_harness.gripper import Gripper, GripperConfig, tcp_pose
 from sim_harness.labelling import FAILURES, TrialConfig, TrialResult, execute_grasp
 from sim_harness.objects import ObjectLoader, TextureBank, object_set
 from sim_harness.physics import Physics, Pose
+from sim_harness.planner import add_planner_arguments, open_planner, planner_name
 from sim_harness.scene import SceneConfig, build_scene
-from sim_harness.trials import serve
 
 TOP_K = 5
 NEIGHBOURHOOD_M = 0.007  # a labelled grasp is "near" an executed one within this distance across the table ...
@@ -202,9 +202,7 @@ def offsets(records: list[dict]) -> dict[str, dict]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    planner = parser.add_mutually_exclusive_group(required=True)
-    planner.add_argument("--server", help="URL of a running grasp service")
-    planner.add_argument("--serve", metavar="MODEL_DIR", help="serve this model folder on a free port for the run")
+    add_planner_arguments(parser)
     parser.add_argument("--data", type=Path, required=True, help="a dataset written by `python -m sim_harness dataset`")
     parser.add_argument("--images", type=int, default=None, help="verify the first N images (default: all)")
     parser.add_argument("--split", type=Path, help="a training run's split.json: verify one of its subsets instead "
@@ -223,14 +221,14 @@ def run(args: argparse.Namespace) -> int:
         indices = list(range(args.images or json.loads((args.data / "dataset.json").read_text())["images"]))
     args.out.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:
-        url = stack.enter_context(serve(args.serve, args.out / "service.log")) if args.serve else args.server
+        url, _ = open_planner(args, stack)
         client = stack.enter_context(GraspClient(url, timeout=120.0))
         records = verify(client, args.data, indices, args.mode, args.opening_margin)
     n = len(records)
     summary = {"images": n, "scenes": len({r["scene"] for r in records}),
                "top1_success": sum(r["top1"] for r in records) / n, "top5_success": sum(r["top5"] for r in records) / n,
                "data": str(args.data), "split": None if args.split is None else f"{args.split}:{args.subset}",
-               "mode": args.mode, "planner": args.serve or args.server}
+               "mode": args.mode, "planner": planner_name(args)}
     summary["by_neighbourhood"] = by_neighbourhood(records)
     summary["nearest_held"] = offsets(records)
     summary["top1_failures"] = failures(records)

@@ -14,21 +14,22 @@ import argparse
 import json
 import math
 from contextlib import ExitStack
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from client import GraspClient
-from sim_harness.camera import CameraConfig, Intrinsics, look_at_pose, render
+from service.camera import Pinhole
+from sim_harness.camera import SR300, CameraConfig, look_at_pose, render
 from sim_harness.noise import add_depth_noise
 from sim_harness.physics import Part, Physics, Pose
-from sim_harness.trials import serve
+from sim_harness.planner import add_planner_arguments, open_planner
 
 CAMERAS = {
-    "sr300": Intrinsics(),  # 640 x 480, fx 474: the training camera
-    "d435": Intrinsics(fx=615.0, fy=615.0, cx=640.0, cy=360.0, width=1280, height=720),
-    "wide": Intrinsics(fx=920.0, fy=920.0, cx=640.0, cy=360.0, width=1280, height=720),
+    "sr300": SR300,  # 640 x 480, fx 474: the training camera
+    "d435": Pinhole(fx=615.0, fy=615.0, cx=640.0, cy=360.0, width=1280, height=720),
+    "wide": Pinhole(fx=920.0, fy=920.0, cx=640.0, cy=360.0, width=1280, height=720),
 }
 
 
@@ -102,7 +103,7 @@ def measure(client: GraspClient, physics: Physics, heights: list[float], cameras
                 T = look_at_pose(np.zeros(3), h, 0.0, 0.0, float(rng.uniform(-math.pi, math.pi)))
                 frame = render(physics, T, CameraConfig(intrinsics=intr))
                 depth = add_depth_noise(frame.depth_m, frame.rgb, intr, rng)
-                result = client.predict(depth, intr.to_dict(), T, None if mode == "depth" else frame.rgb, mode=mode,
+                result = client.predict(depth, asdict(intr), T, None if mode == "depth" else frame.rgb, mode=mode,
                                         top_k=1)
                 record = {"camera": camera, "height_m": h, "case": i, "shape": case.shape, "size_m": case.size_m}
                 if result.grasps:
@@ -140,9 +141,7 @@ def table(rows: list[dict]) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    planner = parser.add_mutually_exclusive_group(required=True)
-    planner.add_argument("--server", help="URL of a running grasp service")
-    planner.add_argument("--serve", metavar="MODEL_DIR", help="serve this model folder on a free port for the run")
+    add_planner_arguments(parser)
     parser.add_argument("--heights", type=float, nargs="+", default=[0.35, 0.45, 0.55, 0.70],
                         help="camera heights in metres (default 0.35 0.45 0.55 0.70)")
     parser.add_argument("--cameras", nargs="+", choices=sorted(CAMERAS), default=["sr300"],
@@ -157,7 +156,7 @@ def run(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     physics = Physics()
     with ExitStack() as stack:
-        url = stack.enter_context(serve(args.serve, args.out / "service.log")) if args.serve else args.server
+        url, _ = open_planner(args, stack)
         client = stack.enter_context(GraspClient(url, timeout=120.0))
         records = measure(client, physics, args.heights, args.cameras, args.cases, args.mode, args.seed)
     physics.close()

@@ -4,10 +4,8 @@ linted with hadolint; and the runtime never imports torch or scipy."""
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -16,14 +14,10 @@ from pathlib import Path
 import httpx
 import pytest
 
+from service.launcher import ServiceProcess
+
 ROOT = Path(__file__).resolve().parents[2]
 DOCKERFILE = ROOT / "Dockerfile"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def dockerfile_cmd() -> list[str]:
@@ -62,35 +56,17 @@ def test_cli_help_explains_itself():
 
 
 @pytest.fixture(scope="module")
-def live_server(model_dir):
-    """The Dockerfile's CMD with this interpreter, bound to loopback on a free port."""
-    argv = [sys.executable, *dockerfile_cmd()[1:]]
-    argv[argv.index("--host") + 1] = "127.0.0.1"
-    port = _free_port()
-    argv[argv.index("--port") + 1] = str(port)
-    env = {**os.environ, "GRASP_MODEL_DIR": str(model_dir), "GRASP_INTRA_OP_THREADS": "1", "GRASP_WARMUP_RUNS": "1"}
-    proc = subprocess.Popen(argv, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.time() + 60
-    while time.time() < deadline:
-        if proc.poll() is not None:
-            pytest.fail(f"server exited: {proc.stdout.read()}")
-        try:
-            if httpx.get(url + "/readyz", timeout=1).status_code == 200:
-                break
-        except httpx.TransportError:
-            time.sleep(0.2)
-    else:
-        proc.kill()
-        pytest.fail("server not ready in 60 s")
-    yield url, proc
-    if proc.poll() is None:
-        proc.kill()
-        proc.wait(10)
+def live_server(model_dir, tmp_path_factory):
+    """The Dockerfile's CMD with this interpreter, its --host and --port overridden by the launcher's loopback ones
+    (the last of a repeated flag wins), the model folder named by the environment as in the image."""
+    env = {"GRASP_MODEL_DIR": str(model_dir), "GRASP_INTRA_OP_THREADS": "1", "GRASP_WARMUP_RUNS": "1"}
+    log = tmp_path_factory.mktemp("live") / "service.log"
+    with ServiceProcess(None, log, env, command=dockerfile_cmd()[1:], ready_timeout_s=60) as server:
+        yield server
 
 
 def test_live_server_answers_json_and_multipart_alike(live_server, kit, scene):
-    url, _ = live_server
+    url = live_server.url
     depth, rgb, K, T = scene
     with httpx.Client(base_url=url, timeout=30) as http:
         a = http.post("/grasp", json=kit.json_body(depth, rgb, K, T), headers={"x-request-id": "live-1"})
@@ -104,7 +80,7 @@ def test_live_server_answers_json_and_multipart_alike(live_server, kit, scene):
 
 def test_live_server_refuses_big_body_quickly_and_stays_up(live_server, kit, scene):
     """Quickly: within a few ordinary requests' time, measured here (the body is refused from its Content-Length)."""
-    url, _ = live_server
+    url = live_server.url
     t0 = time.perf_counter()
     assert httpx.post(url + "/grasp", json=kit.json_body(*scene), timeout=60).status_code == 200
     ordinary_s = time.perf_counter() - t0
@@ -119,11 +95,10 @@ def test_live_server_refuses_big_body_quickly_and_stays_up(live_server, kit, sce
 
 
 def test_live_server_logs_json_and_stops_cleanly_on_sigterm(live_server):
-    url, proc = live_server
-    httpx.get(url + "/healthz", headers={"x-request-id": "bye"}, timeout=5)
-    proc.send_signal(signal.SIGTERM)
-    out, _ = proc.communicate(timeout=30)
-    assert proc.returncode in (0, -signal.SIGTERM), out  # uvicorn re-raises the signal after a clean shutdown
+    httpx.get(live_server.url + "/healthz", headers={"x-request-id": "bye"}, timeout=5)
+    returncode = live_server.terminate(30)
+    out = live_server.log_text()
+    assert returncode in (0, -signal.SIGTERM), out  # uvicorn re-raises the signal after a clean shutdown
     assert "Application shutdown complete." in out
     access = [json.loads(line) for line in out.splitlines() if line.startswith("{") and '"access"' in line]
     assert any(a["request_id"] == "bye" and a["route"] == "/healthz" and a["status"] == 200 for a in access)

@@ -40,5 +40,5 @@ def test_top_down_pose_follows_the_optical_frame_convention():
 
 
 def test_intrinsics_default_to_an_sr300():
-    intr = camera.Intrinsics()
+    intr = camera.CameraConfig().intrinsics
     assert (intr.width, intr.height, intr.fx, intr.fy, intr.cx, intr.cy) == (640, 480, 474.0, 471.0, 320.0, 240.0)

@@ -1,11 +1,12 @@
 """One labelled scene seen from several cameras: its 3D grasps project consistently into every view."""
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from service.geometry import pixels_to_metres
-from sim_harness.camera import Frame, Intrinsics, look_at_pose, project
+from sim_harness.camera import SR300, Frame, look_at_pose, project
 from sim_harness.dataset import project_grasps
 
 GRASPS = [
@@ -18,7 +19,7 @@ GRASPS = [
 
 def view(height_m: float, roll: float, fx: float = 474.0, table_m: float | None = None) -> Frame:
     """A camera above the table with a flat depth image (nothing hides the grasps unless `table_m` is nearer)."""
-    intr = Intrinsics(fx=fx, fy=fx * 471 / 474)
+    intr = replace(SR300, fx=fx, fy=fx * 471 / 474)
     T = look_at_pose(np.zeros(3), height_m, 0.0, 0.0, roll)
     depth = np.full((intr.height, intr.width), height_m if table_m is None else table_m, np.float32)
     return Frame(np.zeros((intr.height, intr.width, 3), np.uint8), depth, np.zeros_like(depth, np.int32), intr, T)

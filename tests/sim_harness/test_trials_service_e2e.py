@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from client import GraspClient, InvalidInputError
-from sim_harness.trials import add_arguments, run, serve
+from service.launcher import ServiceProcess
+from sim_harness.trials import add_arguments, run
 from tests.tiny_models import build_model
 
 
@@ -27,7 +28,8 @@ def test_client_round_trips_every_wire_format_through_the_real_service(models, t
     rgb = np.full((480, 640, 3), 180, np.uint8)
     K = {"K": [474.0, 0, 320, 0, 471.0, 240, 0, 0, 1], "width": 640, "height": 480}
     T = [[1, 0, 0, 0.5], [0, -1, 0, 0.0], [0, 0, -1, h], [0, 0, 0, 1]]
-    with serve(str(models), tmp_path / "service.log") as url:
+    with ServiceProcess(models, tmp_path / "service.log") as server:
+        url = server.url
         for wire in ("multipart", "json"):
             for encoding in ("png", "npy", "tiff"):
                 with GraspClient(url, wire=wire, depth_encoding=encoding) as c:
