@@ -6,19 +6,28 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/venv.sh
 
-# Debian's chromium and chromedriver, installed with apt-get when missing; without apt-get the browser tests skip.
-ensure_browser() {
-  if command -v chromedriver >/dev/null && { command -v chromium >/dev/null || command -v chromium-browser >/dev/null; }; then
-    return
-  fi
+# apt_install WHAT_IS_SKIPPED PACKAGE...: Debian packages with apt-get (as root or through sudo); without apt-get,
+# says what will be skipped instead, since the tests that need them skip.
+apt_install() {
+  local skipped="$1"
+  shift
   if ! command -v apt-get >/dev/null; then
-    echo "no apt-get here: chromium and chromedriver not installed, the viewer's browser tests will be skipped"
+    echo "no apt-get here: $skipped"
     return
   fi
   local sudo=""
   [ "$(id -u)" -eq 0 ] || sudo="sudo"
   $sudo apt-get update -qq
-  $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver
+  $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "$@"
+}
+
+# Debian's chromium and chromedriver, installed with apt-get when missing; without apt-get the browser tests skip.
+ensure_browser() {
+  if command -v chromedriver >/dev/null && { command -v chromium >/dev/null || command -v chromium-browser >/dev/null; }; then
+    return
+  fi
+  apt_install "chromium and chromedriver not installed, the viewer's browser tests will be skipped" \
+    chromium chromium-driver
 }
 
 # Debian's ROS 1 (roscore, rospy, tf2, message_filters) and the client's dependencies for the system python3 that
@@ -30,15 +39,8 @@ ensure_ros1() {
 visualization_msgs.msg" 2>/dev/null; then
     return
   fi
-  if ! command -v apt-get >/dev/null; then
-    echo "no apt-get here: ROS 1 not installed, the ROS 1 node's tests will be skipped"
-    return
-  fi
-  local sudo=""
-  [ "$(id -u)" -eq 0 ] || sudo="sudo"
-  $sudo apt-get update -qq
   # shellcheck disable=SC2086
-  $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $ROS1_PACKAGES
+  apt_install "ROS 1 not installed, the ROS 1 node's tests will be skipped" $ROS1_PACKAGES
 }
 
 ensure_venv all with-torch

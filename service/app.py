@@ -39,8 +39,8 @@ from service.schemas import (
     ModelInfo,
     ModelList,
     Readiness,
-    V2InferRequest,
 )
+from service.schemas_v2 import V2InferRequest
 from service.settings import Settings
 
 VERSION = "1.0.0"

@@ -34,7 +34,8 @@ PRESETS: dict[str, Gripper] = {
     "panda": Gripper("panda", max_opening_m=0.08),
     "robotiq_2f85": Gripper("robotiq_2f85", max_opening_m=0.085, pad_width_m=0.022, finger_thickness_m=0.009),
 }
-DEFAULT = PRESETS["panda"]
+PANDA = PRESETS["panda"]  # the simulation harness's robots carry this hand
+DEFAULT = PANDA
 OVERRIDABLE = tuple(f.name for f in fields(Gripper) if f.name != "name")
 
 

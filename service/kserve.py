@@ -15,7 +15,7 @@ from fastapi.responses import JSONResponse, Response
 from service.body import validate_json
 from service.errors import ApiError, invalid, too_large, unsupported
 from service.registry import LoadedModel
-from service.schemas import (
+from service.schemas_v2 import (
     V2Error,
     V2InferRequest,
     V2InferResponse,

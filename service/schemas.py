@@ -1,4 +1,5 @@
-"""Request and response models of the HTTP API, with the exact field names of the v1 contract.
+"""Request and response models of the v1 HTTP API (`/grasp`, `/v1/...`), with the exact field names of its contract.
+The Open Inference Protocol's models for the bare network under `/v2` are `schemas_v2.py`'s.
 
 Only shape and value checks that need no image live here (finite, positive, lengths); checks that need the
 decoded frame (sizes, roi inside the frame, rigid extrinsics) run in the pipeline. Units are in the names or the
@@ -311,83 +312,3 @@ class RefusedModel(BaseModel):
 class ModelList(BaseModel):
     models: list[ModelInfo]
     refused: list[RefusedModel] = Field(default_factory=list, description="models found but not served")
-
-
-class V2Error(BaseModel):
-    """The Open Inference Protocol's error object: its clients read `error` as a string."""
-
-    error: str
-
-
-class V2ServerMetadata(BaseModel):
-    name: str
-    version: str
-    extensions: list[str]
-
-
-class V2Live(BaseModel):
-    live: bool
-
-
-class V2Ready(BaseModel):
-    ready: bool
-
-
-class V2ModelReady(BaseModel):
-    name: str
-    ready: bool
-
-
-class V2TensorMeta(BaseModel):
-    name: str
-    datatype: str
-    shape: list[int]
-
-
-class V2ModelMetadata(BaseModel):
-    name: str
-    versions: list[str]
-    platform: str
-    inputs: list[V2TensorMeta]
-    outputs: list[V2TensorMeta]
-
-
-class V2TensorParameters(BaseModel):
-    binary_data_size: int | None = Field(
-        None, ge=0, description="bytes of this tensor in the binary part of the body (binary tensor data extension)"
-    )
-
-
-class V2Tensor(BaseModel):
-    name: str
-    shape: Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=1, max_length=8)]
-    datatype: str
-    parameters: V2TensorParameters | None = None
-    data: list[Finite] | None = Field(None, description="flattened row-major values; absent when sent in binary")
-
-
-class V2OutputParameters(BaseModel):
-    binary_data: bool | None = Field(None, description="return this output in the binary part of the response")
-
-
-class V2RequestedOutput(BaseModel):
-    name: str
-    parameters: V2OutputParameters | None = None
-
-
-class V2RequestParameters(BaseModel):
-    binary_data_output: bool = Field(False, description="default of `binary_data` for every output")
-
-
-class V2InferRequest(BaseModel):
-    id: str | None = None
-    parameters: V2RequestParameters | None = None
-    inputs: Annotated[list[V2Tensor], Field(min_length=1, max_length=1)]
-    outputs: list[V2RequestedOutput] | None = None
-
-
-class V2InferResponse(BaseModel):
-    model_name: str
-    model_version: str
-    id: str | None = None
-    outputs: list[V2Tensor]

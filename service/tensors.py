@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from service.errors import invalid, malformed
-from service.schemas import V2Tensor
+from service.schemas_v2 import V2Tensor
 
 FP32 = np.dtype("<f4")
 

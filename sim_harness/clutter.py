@@ -39,8 +39,9 @@ from tqdm import tqdm
 from client import Grasp, GraspClient
 from client.overlay import draw_grasps, save_png
 from sim_harness.camera import Frame, look_at_pose, render
+from sim_harness.catalogue import ObjectSpec, object_set
 from sim_harness.clutter_scene import SCENE_KINDS, ClutterSceneConfig, build_clutter, inside_workspace
-from sim_harness.objects import LoadedObject, ObjectSpec, object_set
+from sim_harness.objects import LoadedObject
 from sim_harness.oracle import OracleService
 from sim_harness.planner import add_planner_arguments, open_planner, planner_name
 from sim_harness.report import FAILURE_CAUSES, failure_cause, wilson_interval

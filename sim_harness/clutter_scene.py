@@ -15,15 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from sim_harness.objects import (
-    LoadedObject,
-    ObjectLoader,
-    ObjectSpec,
-    TextureBank,
-    UnusableMesh,
-    draw_spec,
-    random_appearance,
-)
+from sim_harness.catalogue import ObjectSpec, draw_spec
+from sim_harness.hulls import UnusableMesh
+from sim_harness.objects import LoadedObject, ObjectLoader, TextureBank, random_appearance
 from sim_harness.physics import Part, Physics, Pose
 from sim_harness.scene import Scene, SceneConfig, _settle, _table
 

@@ -34,11 +34,12 @@ from tqdm import tqdm
 from service.camera import Pinhole
 from service.postprocess import wrap_angle
 from sim_harness.camera import CameraConfig, Frame, deproject, look_at_pose, project, render
+from sim_harness.catalogue import object_set
 from sim_harness.grasp_sampling import ImageGrasp, SamplingConfig, sample_candidates
 from sim_harness.gripper import Gripper, GripperConfig
-from sim_harness.labelling import Labels, TrialConfig, label_grasps
+from sim_harness.labelling import ExecutionConfig, Labels, label_grasps
 from sim_harness.noise import NoiseConfig, add_depth_noise, noise_curve, plot_noise_curve
-from sim_harness.objects import ObjectLoader, TextureBank, object_set
+from sim_harness.objects import ObjectLoader, TextureBank
 from sim_harness.physics import Physics
 from sim_harness.scene import Scene, SceneConfig, build_scene
 
@@ -62,7 +63,7 @@ class GeneratorConfig:
     retests: int = 3  # perturbed re-tests of positives and of negatives per scene
     scene: SceneConfig = field(default_factory=SceneConfig)
     sampling: SamplingConfig = field(default_factory=lambda: SamplingConfig(antipodal=128, random=32))
-    trial: TrialConfig = field(default_factory=TrialConfig)
+    trial: ExecutionConfig = field(default_factory=ExecutionConfig)
     gripper: GripperConfig = field(default_factory=GripperConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)

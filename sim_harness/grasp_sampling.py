@@ -18,6 +18,7 @@ import numpy as np
 
 from service.camera import Pinhole
 from service.geometry import metres_to_pixels, pixels_to_metres
+from service.gripper import PANDA
 from service.postprocess import wrap_angle
 
 
@@ -28,9 +29,9 @@ class SamplingConfig:
     friction_cone_deg: float = 20.0  # conservative for pad friction ~1 and object friction 0.7-1
     ray_jitter_deg: float = 12.0
     clearance_m: tuple[float, float] = (0.012, 0.025)  # opening minus object width at the grasp
-    max_opening_m: float = 0.08
-    finger_width_m: float = 0.02
-    random_opening_m: tuple[float, float] = (0.02, 0.08)
+    max_opening_m: float = PANDA.max_opening_m
+    finger_width_m: float = PANDA.pad_width_m
+    random_opening_m: tuple[float, float] = (0.02, PANDA.max_opening_m)
     centre_shift: float = 0.4  # antipodal centres move along the axis by up to this share of half the clearance
 
 

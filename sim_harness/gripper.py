@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from service.gripper import PANDA
 from sim_harness.physics import Physics, Pose
 
 URDF = Path(__file__).parent / "assets" / "parallel_jaw.urdf"
@@ -27,9 +28,9 @@ PARK = Pose((0.0, 0.0, 2.0))  # above any camera used here, so never in view
 class GripperConfig:
     """Geometry must match `assets/parallel_jaw.urdf`; forces are what a small electric gripper exerts."""
 
-    max_opening_m: float = 0.08
+    max_opening_m: float = PANDA.max_opening_m
     finger_length_m: float = 0.06  # palm face to fingertip
-    finger_width_m: float = 0.02  # pad size across the closing axis: the "jaw size" of a grasp rectangle
+    finger_width_m: float = PANDA.pad_width_m  # pad size across the closing axis: the "jaw size" of a grasp rectangle
     pad_friction: float = 1.0
     close_force_n: float = 20.0
     close_speed_mps: float = 0.2

@@ -15,6 +15,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from service.camera import Pinhole
+from service.chord import MIN_CHORD_RELIEF_M
+from service.gripper import PANDA
 from sim_harness.camera import deproject
 from sim_harness.grasp_sampling import ImageGrasp
 from sim_harness.gripper import Gripper, tcp_pose
@@ -22,10 +24,13 @@ from sim_harness.physics import Physics, Pose
 
 
 @dataclass(frozen=True)
-class TrialConfig:
+class ExecutionConfig:
+    """How the labeller (and `verify`) executes one grasp with the floating gripper; the closed-loop trials have
+    their own motion (`trials.TrialConfig`) but descend alike: to the service's jaw reach, above its table floor."""
+
     pregrasp_m: float = 0.05  # start this far back along the approach
-    grasp_depth_m: float = 0.025  # fingertips this far beyond the surface at the centre ...
-    table_clearance_m: float = 0.004  # ... but no closer to the table than this
+    grasp_depth_m: float = PANDA.jaw_reach_m  # fingertips this far beyond the surface at the centre ...
+    table_clearance_m: float = MIN_CHORD_RELIEF_M  # ... but no closer to the table than this
     descend_s: float = 0.2
     close_s: float = 0.2
     lift_m: float = 0.10
@@ -53,7 +58,7 @@ def table_depth(u: float, v: float, intr: Pinhole, T_base_camera: np.ndarray) ->
     return float(-T_base_camera[2, 3] / (T_base_camera[2, :3] @ ray))
 
 
-def grasp_pose(grasp: ImageGrasp, intr: Pinhole, T_base_camera: np.ndarray, cfg: TrialConfig) -> Pose:
+def grasp_pose(grasp: ImageGrasp, intr: Pinhole, T_base_camera: np.ndarray, cfg: ExecutionConfig) -> Pose:
     """TCP pose in the base frame: fingertips `grasp_depth_m` beyond the surface, above the table."""
     tip_depth = min(grasp.surface_depth_m + cfg.grasp_depth_m,
                     table_depth(grasp.u, grasp.v, intr, T_base_camera) - cfg.table_clearance_m)
@@ -65,7 +70,7 @@ def grasp_pose(grasp: ImageGrasp, intr: Pinhole, T_base_camera: np.ndarray, cfg:
 
 
 def execute_grasp(physics: Physics, gripper: Gripper, tcp: Pose, opening_m: float, bodies: Sequence[int],
-                  cfg: TrialConfig = TrialConfig()) -> TrialResult:
+                  cfg: ExecutionConfig = ExecutionConfig()) -> TrialResult:
     """One top-down grasp from the current state (restore the scene first)."""
     R = Rotation.from_quat(tcp.orientation).as_matrix()
     target = np.asarray(tcp.position)
@@ -109,7 +114,7 @@ class Labels:
 
 def label_grasps(physics: Physics, gripper: Gripper, state: int, grasps: Sequence[ImageGrasp], intr: Pinhole,
                  T_base_camera: np.ndarray, bodies: Sequence[int], rng: np.random.Generator, retests: int = 3,
-                 cfg: TrialConfig = TrialConfig()) -> Labels:
+                 cfg: ExecutionConfig = ExecutionConfig()) -> Labels:
     """Executes every candidate, then re-tests up to `retests` positives and negatives under perturbation."""
     poses = [grasp_pose(g, intr, T_base_camera, cfg) for g in grasps]
     success, openings = [], []

@@ -25,6 +25,7 @@ import pybullet as p
 from scipy.spatial.transform import Rotation
 
 from client.camera import parse_extrinsics, parse_intrinsics
+from service.gripper import PANDA
 from service.postprocess import wrap_angle
 from sim_harness.physics import Physics, Pose
 
@@ -60,7 +61,8 @@ def top_surface_points(physics: Physics, body: int, grid_m: float = 0.002) -> np
     return np.asarray(hits, float).reshape(-1, 3)
 
 
-def plan_grasp(points: np.ndarray, finger_width_m: float = 0.02, angles: int = 36) -> tuple[np.ndarray, float, float]:
+def plan_grasp(points: np.ndarray, finger_width_m: float = PANDA.pad_width_m,
+               angles: int = 36) -> tuple[np.ndarray, float, float]:
     """(centre xyz, closing angle in the x-y plane, opening) of the narrowest grasp through the footprint centre.
 
     Candidate closing axes every 180/`angles` degrees; each is scored by the extent of the footprint inside a
@@ -83,7 +85,8 @@ def plan_grasp(points: np.ndarray, finger_width_m: float = 0.02, angles: int = 3
     return np.array([mid[0], mid[1], z]), theta, width
 
 
-def oracle_grasp(physics: Physics, body: int, base: Pose, finger_width_m: float = 0.02) -> OracleGrasp | None:
+def oracle_grasp(physics: Physics, body: int, base: Pose,
+                 finger_width_m: float = PANDA.pad_width_m) -> OracleGrasp | None:
     """The oracle's grasp on `body` in the frame of the robot base at world pose `base`; None if it is not seen."""
     points = top_surface_points(physics, body)
     if len(points) < 3:

@@ -20,7 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from client.result import parse_grasp
-from sim_harness.objects import ObjectSpec, object_set
+from sim_harness.catalogue import ObjectSpec, object_set
 from sim_harness.robot import ROBOT_KINDS, make_robot
 from sim_harness.trials import TrialConfig, TrialRunner, read_records, table_z_in_base
 

@@ -21,6 +21,7 @@ import pybullet as p
 import pybullet_data
 from scipy.spatial.transform import Rotation
 
+from service.gripper import PANDA
 from sim_harness.gripper import Gripper, GripperConfig
 from sim_harness.physics import Physics, Pose
 
@@ -108,7 +109,7 @@ class PandaConfig:
 
     home_joints: tuple[float, ...] = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
     arm_force_nm: tuple[float, ...] = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # URDF effort limits
-    max_opening_m: float = 0.08
+    max_opening_m: float = PANDA.max_opening_m
     close_force_n: float = 20.0
     finger_friction: float = 1.0
     control_every_steps: int = 4  # IK at 60 Hz along a motion

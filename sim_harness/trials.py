@@ -32,10 +32,12 @@ from tqdm import tqdm
 
 from client import Grasp, GraspClient, GraspResult
 from client.overlay import draw_grasps, save_png
-from sim_harness import labelling
+from service.chord import MIN_CHORD_RELIEF_M
+from service.gripper import PANDA
 from sim_harness.camera import CameraConfig, look_at_pose, render
+from sim_harness.catalogue import ObjectSpec, object_set
 from sim_harness.noise import add_depth_noise
-from sim_harness.objects import ObjectLoader, ObjectSpec, TextureBank, object_set
+from sim_harness.objects import ObjectLoader, TextureBank
 from sim_harness.oracle import OracleService, oracle_grasp
 from sim_harness.physics import Physics, PhysicsConfig, Pose
 from sim_harness.planner import add_planner_arguments, open_planner, planner_name
@@ -44,7 +46,6 @@ from sim_harness.robot import ROBOT_KINDS, Robot, make_robot
 from sim_harness.scene import build_scene
 
 MODES = ("depth", "grey_depth", "rgbd")
-_LABELLED = labelling.TrialConfig()
 PAPER_HEIGHTS_M = (0.35, 0.45, 0.55)
 
 
@@ -57,11 +58,11 @@ class TrialConfig:
     seed: int = 0
     max_predictions: int = 3  # Algorithm 1's re-prediction, at most this many frames per trial
     top_k: int = 5  # per frame, the best of this many grasps that is valid and reachable is executed (paper: 1)
-    grasp_depth_m: float = _LABELLED.grasp_depth_m  # fingertips this far beyond the surface ...
-    tip_clearance_m: float = _LABELLED.table_clearance_m  # ... but no closer to the table
+    grasp_depth_m: float = PANDA.jaw_reach_m  # fingertips this far beyond the surface ...
+    tip_clearance_m: float = MIN_CHORD_RELIEF_M  # ... but no closer to the table (as the labeller)
     pregrasp_m: float = 0.10
-    opening_margin_m: float = 0.02  # the clearance, added once: open to width_m + this; wider than the gripper
-    # minus this is too wide
+    # the clearance, added once: open to width_m + this; wider than the gripper minus this is too wide
+    opening_margin_m: float = PANDA.opening_margin_m
     lift_m: float = 0.10
     approach_s: float = 1.0
     descend_s: float = 0.6

@@ -28,11 +28,13 @@ import numpy as np
 from tqdm import tqdm
 
 from client import Grasp, GraspClient
+from service.gripper import PANDA
 from service.postprocess import wrap_angle
+from sim_harness.catalogue import object_set
 from sim_harness.dataset import GeneratorConfig, image_index, image_stem
 from sim_harness.gripper import Gripper, GripperConfig, tcp_pose
-from sim_harness.labelling import FAILURES, TrialConfig, TrialResult, execute_grasp
-from sim_harness.objects import ObjectLoader, TextureBank, object_set
+from sim_harness.labelling import FAILURES, ExecutionConfig, TrialResult, execute_grasp
+from sim_harness.objects import ObjectLoader, TextureBank
 from sim_harness.physics import Physics, Pose
 from sim_harness.planner import add_planner_arguments, open_planner, planner_name
 from sim_harness.scene import SceneConfig, build_scene
@@ -71,7 +73,7 @@ def nearest_held(g: Grasp, tested: list[dict]) -> dict | None:
     return {"mm": round(mm, 2), "deg": round(deg, 2)}
 
 
-def grasp_pose(g: Grasp, trial: TrialConfig) -> Pose:
+def grasp_pose(g: Grasp, trial: ExecutionConfig) -> Pose:
     """The TCP pose for a returned grasp: fingertips beyond the surface along the approach, above the table."""
     robot = g.robot
     approach = np.asarray(robot.approach, float)
@@ -209,8 +211,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                                    "(e.g. the validation images, to choose settings on)")
     parser.add_argument("--subset", choices=("train", "val", "test"), default="val", help="with --split (default val)")
     parser.add_argument("--mode", choices=("depth", "grey_depth", "rgbd"), default="rgbd")
-    parser.add_argument("--opening-margin", type=float, default=0.02,
-                        help="clearance added to width_m when the gripper opens (default 0.02 m, as the trials)")
+    parser.add_argument("--opening-margin", type=float, default=PANDA.opening_margin_m,
+                        help=f"clearance added to width_m when the gripper opens (default {PANDA.opening_margin_m} m, "
+                             "as the trials)")
     parser.add_argument("--out", type=Path, required=True, help="folder for verify.json (and service.log)")
 
 

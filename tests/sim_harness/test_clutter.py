@@ -8,9 +8,10 @@ import pytest
 
 from client import GraspClient
 from sim_harness.__main__ import main
+from sim_harness.catalogue import ObjectSpec
 from sim_harness.clutter import ClutterConfig, RoundTally, run_clutter, summarise, tally_round
 from sim_harness.clutter_scene import ClutterSceneConfig, build_clutter
-from sim_harness.objects import ObjectLoader, ObjectSpec
+from sim_harness.objects import ObjectLoader
 from sim_harness.oracle import OracleGrasp, OracleService, grasp_response
 from sim_harness.physics import Part, Physics
 from sim_harness.report import FAILURE_CAUSES, wilson_interval

@@ -1,7 +1,9 @@
 """Object sets keep the random_urdfs test ids out of training and give stable ids."""
 import numpy as np
 
-from sim_harness.objects import ObjectLoader, ObjectSpec, object_set, random_appearance, simplified_hull
+from sim_harness.catalogue import ObjectSpec, object_set
+from sim_harness.hulls import simplified_hull
+from sim_harness.objects import ObjectLoader, random_appearance
 from sim_harness.physics import Physics, Pose
 
 
@@ -47,7 +49,7 @@ def test_a_folder_of_meshes_is_an_object_set(tmp_path):
 
 
 def test_the_adversarial_set_is_seeded_and_never_trained_on():
-    from sim_harness.objects import adversarial_shapes, object_set
+    from sim_harness.catalogue import adversarial_shapes, object_set
 
     first, again = adversarial_shapes(), adversarial_shapes()
     assert first == again and len({s.object_id for s in first}) == len(first) >= 40
@@ -58,7 +60,8 @@ def test_the_adversarial_set_is_seeded_and_never_trained_on():
 def test_the_graspable_test_set_caps_each_objects_middle_extent_at_the_gripper():
     import numpy as np
 
-    from sim_harness.objects import MAX_TEST_CHORD_M, object_set, simplified_hull
+    from sim_harness.catalogue import MAX_TEST_CHORD_M, object_set
+    from sim_harness.hulls import simplified_hull
 
     for spec in object_set("test")[:20]:
         hull = simplified_hull(spec.mesh)

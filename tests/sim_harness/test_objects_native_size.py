@@ -4,7 +4,8 @@ import argparse
 import numpy as np
 import pytest
 
-from sim_harness.objects import ObjectLoader, object_set, random_appearance
+from sim_harness.catalogue import object_set
+from sim_harness.objects import ObjectLoader, random_appearance
 from sim_harness.physics import Physics, Pose
 from sim_harness.trials import add_arguments
 

@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from client import GraspClient
-from sim_harness.objects import ObjectSpec
+from sim_harness.catalogue import ObjectSpec
 from sim_harness.oracle import OracleGrasp, OracleService, grasp_response
 from sim_harness.physics import Part
 from sim_harness.replay import replay_trials, tally
