@@ -95,7 +95,8 @@ def cmd_optimise(args: argparse.Namespace) -> None:
     for path in args.onnx:
         result = optimise_file(path)
         done = [f"{result[key]} {what}" for key, what in (("fused_heads", "output heads fused into one convolution"),
-                ("channels_last_shuffles", "pixel shuffles made channels-last")) if result[key]]
+                ("channels_last_shuffles", "pixel shuffles made channels-last"),
+                ("any_input_size", "axes or reshapes freed for any input size")) if result[key]]
         if done:
             print(f"{path}: {', '.join(done)}; outputs within {result['max_abs_diff']:.1e}, sha256 "
                   f"{result['sha256'][:12]}... recorded in its manifest")
@@ -215,7 +216,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("optimise", help="apply the exact graph rewrites to shipped ONNX models in place",
                        description="Rewrite NAME.onnx so that ONNX Runtime reads the last feature map once for all "
-                                   "four output maps and runs an int8 graph's pixel shuffles channels-last "
+                                   "four output maps, runs an int8 graph's pixel shuffles channels-last and takes "
+                                   "inputs of any height and width (multiples of 16) "
                                    "(model_export.graph), check the outputs are unchanged, and record the new "
                                    "sha256 in NAME.json. New exports and int8 variants are written this way already.")
     p.add_argument("--onnx", nargs="+", required=True, type=Path, help="models to rewrite, e.g. service/models/*.onnx")

@@ -23,7 +23,7 @@ import torch
 
 from model_export.checkpoint import configs_from_checkpoint, load_checkpoint, model_from_checkpoint, save_weights
 from model_export.evaluate import manifest_figures, onnx_predictor
-from model_export.graph import fuse_output_heads
+from model_export.graph import any_input_size, fuse_output_heads
 from model_export.network import count_parameters
 from service.manifest import INPUT_NAME, MODES, OUTPUT_NAMES, Manifest, sha256_file
 
@@ -46,7 +46,7 @@ def export_onnx(model: torch.nn.Module, in_channels: int, input_size: int, path:
                           opset_version=opset, dynamo=True, external_data=False, verbose=False,
                           dynamic_shapes={"x": {0: batch}})
     graph = onnx.load(str(path))
-    if fuse_output_heads(graph):
+    if fuse_output_heads(graph) + any_input_size(graph):
         onnx.save(graph, str(path))
 
 

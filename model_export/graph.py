@@ -15,6 +15,9 @@
   is spelt as to-NHWC, reshape, a transpose that moves whole rows of channels, reshape, back to NCHW: ORT's layout
   pass cancels the outer transposes against its own, the concatenation with the skip runs channels-last too, and
   the middle transpose is block copies (about 1 ms). Applied to quantised graphs, where the DepthToSpace is.
+- `any_input_size`: the exported graph fixes the input's height and width; nothing in a U-Net needs them, so the
+  axes become symbolic and the shuffles' reshapes read their sizes from their inputs: the service runs one
+  network on a whole frame at the trained scale.
 """
 
 from __future__ import annotations
@@ -238,6 +241,79 @@ def channels_last_depth_to_space(model: onnx.ModelProto) -> int:
     return len(replaced)
 
 
+SIZE_STEP = 16  # four 2x poolings: a U-Net input's height and width must be multiples of this
+
+
+def any_input_size(model: onnx.ModelProto) -> int:
+    """Let a fully convolutional graph take inputs of any height and width (multiples of SIZE_STEP), so the
+    service can show it a whole frame at the trained scale; exact at the exported size.
+
+    The input's and outputs' spatial axes become symbolic. Convolutions, poolings and concatenations need nothing
+    more; the reshapes of `channels_last_depth_to_space` carry the exported size as constants, so the first
+    becomes [0, 0, 0, block, -1] (copy N, H, W) and the second's target is computed from its input's shape
+    (N, H * block, W * block, C). Returns how many axes and reshapes changed (0: nothing to do)."""
+    graph = model.graph
+    changed = 0
+    for value in [*graph.input, *graph.output]:
+        dims = value.type.tensor_type.shape.dim
+        if len(dims) == 4:
+            for axis, name in ((2, "height"), (3, "width")):
+                if dims[axis].dim_value:
+                    dims[axis].dim_param = name
+                    changed += 1
+    weights = {t.name: t for t in graph.initializer}
+    replaced: dict[int, list[onnx.NodeProto]] = {}
+    for i, node in enumerate(graph.node):
+        target = weights.get(node.input[1]) if node.op_type == "Reshape" and len(node.input) > 1 else None
+        if target is None or not node.name.endswith("_channels_last_reshape1") and \
+                not node.name.endswith("_channels_last_reshape3"):
+            continue
+        shape = numpy_helper.to_array(target)
+        if node.name.endswith("reshape1") and len(shape) == 5 and shape[1] > 0:
+            fixed = numpy_helper.from_array(np.array([0, 0, 0, shape[3], -1], np.int64), f"{target.name}_any")
+            graph.initializer.append(fixed)
+            replaced[i] = [helper.make_node("Reshape", [node.input[0], fixed.name], list(node.output), name=node.name)]
+        elif node.name.endswith("reshape3") and len(shape) == 4 and shape[1] > 0:
+            name, block = node.name, int(shape[1]) // _exported_rows(shape, node, graph)
+            consts = {f"{name}.zero": [0], f"{name}.block": [block], f"{name}.channels": [int(shape[3])]}
+            graph.initializer.extend(numpy_helper.from_array(np.array(v, np.int64), k) for k, v in consts.items())
+            replaced[i] = [
+                helper.make_node("Shape", [node.input[0]], [f"{name}.rows"], name=f"{name}_rows", start=1, end=2),
+                helper.make_node("Shape", [node.input[0]], [f"{name}.cols"], name=f"{name}_cols", start=3, end=4),
+                helper.make_node("Mul", [f"{name}.rows", f"{name}.block"], [f"{name}.rows2"], name=f"{name}_rows2"),
+                helper.make_node("Mul", [f"{name}.cols", f"{name}.block"], [f"{name}.cols2"], name=f"{name}_cols2"),
+                helper.make_node("Concat", [f"{name}.zero", f"{name}.rows2", f"{name}.cols2", f"{name}.channels"],
+                                 [f"{name}.target"], name=f"{name}_target", axis=0),
+                helper.make_node("Reshape", [node.input[0], f"{name}.target"], list(node.output), name=name),
+            ]
+    if replaced:
+        _replace_nodes(graph, replaced)
+        _drop_unused_initializers(graph)
+    if changed or replaced:
+        del graph.value_info[:]
+    return changed + len(replaced)
+
+
+def fix_input_size(model: onnx.ModelProto, rows: int, cols: int) -> None:
+    """Give symbolic spatial input axes a size again, for rewrites that read sizes from shape inference
+    (`channels_last_depth_to_space`); `any_input_size` frees them afterwards."""
+    for value in model.graph.input:
+        dims = value.type.tensor_type.shape.dim
+        if len(dims) == 4:
+            dims[2].dim_value, dims[3].dim_value = rows, cols
+    del model.graph.value_info[:]
+
+
+def _exported_rows(shape: np.ndarray, node: onnx.NodeProto, graph: onnx.GraphProto) -> int:
+    """The rows before the shuffle of a `channels_last_depth_to_space` spelling: its first reshape's constant."""
+    first = node.name.replace("reshape3", "reshape1")
+    weights = {t.name: t for t in graph.initializer}
+    for other in graph.node:
+        if other.name == first:
+            return int(numpy_helper.to_array(weights[other.input[1]])[1])
+    raise ValueError(f"{node.name}: no matching first reshape")
+
+
 def outputs_agree(before: onnx.ModelProto, after: onnx.ModelProto, seed: int = 0) -> float:
     """Largest output difference between two graphs of the same interface on one random frame (0 when equal)."""
     import onnxruntime as ort
@@ -245,7 +321,7 @@ def outputs_agree(before: onnx.ModelProto, after: onnx.ModelProto, seed: int = 0
     sessions = [ort.InferenceSession(m.SerializeToString(), providers=["CPUExecutionProvider"])
                 for m in (before, after)]
     source = sessions[0].get_inputs()[0]
-    shape = [d if isinstance(d, int) else 1 for d in source.shape]
+    shape = [d if isinstance(d, int) else 1 for d in source.shape]  # the exported size: `before` fixes it
     feed = {source.name: np.random.default_rng(seed).random(shape, dtype=np.float32)}
     results = [s.run(None, feed) for s in sessions]
     return max(float(np.max(np.abs(a - b))) for a, b in zip(*results, strict=True))
@@ -263,6 +339,7 @@ def optimise_file(onnx_path: str | Path) -> dict[str, Any]:
     after = onnx.ModelProto()
     after.CopyFrom(before)
     done = {"fused_heads": fuse_output_heads(after), "channels_last_shuffles": channels_last_depth_to_space(after)}
+    done["any_input_size"] = any_input_size(after)
     if not any(done.values()):
         return {"model": manifest.name, **done}
     onnx.checker.check_model(after)

@@ -25,7 +25,7 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
-from model_export.graph import channels_last_depth_to_space, upconvs_as_depth_to_space
+from model_export.graph import any_input_size, channels_last_depth_to_space, fix_input_size, upconvs_as_depth_to_space
 from service.manifest import Manifest, sha256_file
 from service.selfcheck import deviation, save_reference
 
@@ -93,6 +93,7 @@ def quantize_int8(source: str | Path, out: str | Path, inputs: Iterable[np.ndarr
     with tempfile.TemporaryDirectory() as scratch:
         rewritten, prepared = Path(scratch) / "rewritten.onnx", Path(scratch) / "prepared.onnx"
         graph = onnx.load(str(source))
+        fix_input_size(graph, *inputs[0].shape[-2:])  # quantising and its rewrites read sizes; freed at the end
         upconvs = upconvs_as_depth_to_space(graph)
         onnx.save(graph, str(rewritten))
         quant_pre_process(str(rewritten), str(prepared))
@@ -104,6 +105,7 @@ def quantize_int8(source: str | Path, out: str | Path, inputs: Iterable[np.ndarr
         )
     quantised = onnx.load(str(out))
     shuffles = channels_last_depth_to_space(quantised)
+    any_input_size(quantised)
     onnx.save(quantised, str(out))
     return {"method": "onnxruntime.quantization.quantize_static", "format": "QDQ", "per_channel": per_channel,
             "activations": "uint8", "weights": "int8", "reduce_range": True, "calibration": "MinMax",

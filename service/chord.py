@@ -17,6 +17,7 @@ import numpy as np
 CHORD_STEP_PX = 0.5  # the closing line is sampled every half map pixel
 MIN_CHORD_RELIEF_M = 0.004  # below this height the line is on the table: the pads pass over it
 WALL_LOOKBACK_PX = 3.0  # a wall's top is read this far inside the crossing (wider than the relief's edge blur)
+CONTACT_OFFSET_PX = 8.0  # the faces the pads meet are read on lines this far either side of the closing line
 CHORD_LINES_PX = (-1.0, 0.0, 1.0)  # the profile is the median of three parallel lines (one noisy reading is no edge)
 
 
@@ -27,6 +28,8 @@ class Chord:
     length_px: float
     midpoint_px: float  # signed offset of the chord's midpoint from the centre, along (cos a, -sin a)
     closed: bool = True  # both ends found inside what was seen (module docstring)
+    contact_slope: float = 0.0  # the steeper side: how far the contact moves along the closing line per unit
+    # across it (0: the pad meets a face square on; tan of the angle between the face's normal and the line)
 
 
 def _bilinear(image: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
@@ -117,22 +120,41 @@ def measure_chord(height_m: np.ndarray, row: int, col: int, angle: float, max_le
         centre_line = _bilinear(height_m, xs[:, 1], ys[:, 1])
         closed = all(_confirmed(seen, xs[side, 1], ys[side, 1], centre_line[side], ends[side], level, confirm_px)
                      for side in (0, 1))
-    return Chord(length_px=ends[0] + ends[1], midpoint_px=(ends[0] - ends[1]) / 2, closed=closed)
+    slope = _contact_slope(height_m, row, col, ax, ay, steps[:n_chord], level, gap) if closed else 0.0
+    return Chord(length_px=ends[0] + ends[1], midpoint_px=(ends[0] - ends[1]) / 2, closed=closed,
+                 contact_slope=slope)
+
+
+def _contact_slope(height_m: np.ndarray, row: int, col: int, ax: float, ay: float, steps: np.ndarray, level: float,
+                   gap: int) -> float:
+    """How oblique the faces the pads meet are: the chord's ends on two lines CONTACT_OFFSET_PX either side of the
+    closing line, compared side by side. A line whose start is off the object (a grasp near a thin part's end)
+    says nothing; a side whose end is found on one line only counts as square."""
+    along = np.array([1.0, -1.0])[:, None, None] * steps
+    offsets = np.array([-CONTACT_OFFSET_PX, CONTACT_OFFSET_PX])
+    across = (offsets[:, None] + np.array(CHORD_LINES_PX)[None, :]).ravel()[None, :, None]
+    xs, ys = col + along * ax - across * ay, row + along * ay + across * ax
+    samples = _bilinear(height_m, xs, ys).reshape(2, 2, len(CHORD_LINES_PX), -1)  # [side, offset, line, step]
+    profiles = np.median(samples, axis=2)
+    steepest = 0.0
+    for side in (0, 1):
+        ends = [_leaves_at(p, level, gap) if p[0] >= level else None for p in profiles[side]]
+        if None not in ends:
+            steepest = max(steepest, abs(ends[0] - ends[1]) / (2 * CONTACT_OFFSET_PX))
+    return steepest
 
 
 def _confirmed(seen: np.ndarray, xs: np.ndarray, ys: np.ndarray, heights: np.ndarray, end_px: float, level: float,
                confirm_px: float) -> bool:
-    """Whether one side of a chord was measured in what the camera saw: at least half of the line up to its end is
-    seen (a band of missing depth across the object is guessed, not seen), and a seen reading below the pads' level
-    lies within `confirm_px` beyond the end (depth is often lost right at an object's edge; the surface beyond it
-    must still be seen before the view's edge, the frame's edge or a wider hole)."""
+    """Whether one side of a chord ends where the camera saw it end: a seen reading below the pads' level lies within
+    `confirm_px` beyond the end. Depth is often lost right at an object's edge and in patches on its top (inpainted
+    from what was seen around them); the surface beyond the end must still be seen before the view's edge, the
+    frame's edge or a wider hole, such as a band of missing depth the line runs along."""
     n_end = int(end_px / CHORD_STEP_PX) + 1
     n_far = min(len(xs), int((end_px + confirm_px) / CHORD_STEP_PX) + 1)
     cols, rows = np.rint(xs[:n_far]).astype(int), np.rint(ys[:n_far]).astype(int)
     inside = (cols >= 0) & (cols < seen.shape[1]) & (rows >= 0) & (rows < seen.shape[0])
     looked = np.zeros(n_far, bool)
     looked[inside] = seen[rows[inside], cols[inside]]
-    if looked[:n_end].mean() < 0.5:
-        return False
     beyond = looked[n_end:] & (heights[n_end:n_far] < level)
     return bool(beyond.any())

@@ -4,7 +4,8 @@ A grasp is a promise that the fingers can go where it says (docs/design.md, "Val
 a support was found under the scene (`no_support` otherwise); the centre stands on something above it, never on
 bare table, floor or padding (`no_object`); the chord closed on both sides inside what the camera saw (`edge`); and
 each finger, opened to the chord plus the gripper's margin and lowered to the pads' level, finds its space free of
-other relief — a neighbour, a wall (`collision`), or leaves the view where nothing is known (`edge`). The rules in
+other relief — a neighbour, a wall (`collision`), or leaves the view where nothing is known (`edge`); and the pads
+meet faces within their friction cone, not a corner or a face at a slant (`oblique`). The rules in
 the base frame (workspace, table_z, opening) are `service.geometry.validity`'s. No FastAPI or onnxruntime here.
 """
 
@@ -81,5 +82,7 @@ def view_reason(view: View, u: float, v: float, angle: float, chord: Chord | Non
         return "no_object"
     if not chord.closed:
         return "edge"
+    if chord.contact_slope > gripper.friction:
+        return "oblique"
     level = max(centre - gripper.jaw_reach_m, MIN_CHORD_RELIEF_M)
     return finger_reason(view, u, v, angle, chord.length_px, level, gripper, px_per_m)

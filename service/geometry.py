@@ -103,9 +103,16 @@ def quaternion_from_matrix(R: np.ndarray) -> np.ndarray:
 def to_robot(grasp: PixelGrasp, z: float, cam: Pinhole, T_base_camera: np.ndarray) -> RobotGrasp:
     """A frame-pixel grasp at depth z (metres) -> position, yaw, width, quaternion and approach in T's frame.
 
-    The width is the frame-pixel opening deprojected at z; `with_frame_width` gives metric grasps theirs first.
+    The width is the frame-pixel opening deprojected at z, or, for a measured chord, the distance between its ends
+    deprojected at their own depths; `with_frame_width` gives predicted metric widths their pixels first.
     """
     p_cam = cam.deproject(grasp.u, grasp.v, z)
+    width_m = pixels_to_metres(grasp.width_px, grasp.angle, z, cam.fx, cam.fy)
+    if grasp.end_depths_m is not None:  # the measured chord's ends, each placed at its own depth
+        half_u, half_v = grasp.width_px / 2 * math.cos(grasp.angle), -grasp.width_px / 2 * math.sin(grasp.angle)
+        ends = [cam.deproject(grasp.u + k * half_u, grasp.v + k * half_v, d)
+                for k, d in zip((1.0, -1.0), grasp.end_depths_m, strict=True)]
+        width_m = abs(float((ends[0] - ends[1]) @ closing_axis_camera(grasp.angle, cam)))  # across the approach
     R, t = T_base_camera[:3, :3], T_base_camera[:3, 3]
     approach = R @ np.array([0.0, 0.0, 1.0])
     x_axis = R @ closing_axis_camera(grasp.angle, cam)
@@ -119,7 +126,7 @@ def to_robot(grasp: PixelGrasp, z: float, cam: Pinhole, T_base_camera: np.ndarra
         camera=p_cam,
         position=R @ p_cam + t,
         yaw=yaw,
-        width_m=pixels_to_metres(grasp.width_px, grasp.angle, z, cam.fx, cam.fy),
+        width_m=width_m,
         quaternion=quaternion,
         approach=approach,
     )

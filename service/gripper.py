@@ -4,7 +4,8 @@ never from the model's manifest.
 Its geometry decides what a grasp needs around it: the pads reach `jaw_reach_m` below the surface at the centre
 (Algorithm 1's descent), a pad goes down into gaps at least `pad_gap_m` wide, the hand opens to the chord plus
 `opening_margin_m` before it closes, and each finger, `finger_thickness_m` along the closing line and
-`pad_width_m` across it, must find that space free of other relief. The simulation harness plans with the same
+`pad_width_m` across it, must find that space free of other relief; a pad holds a face only within its friction
+cone (`friction`), the antipodal condition. The simulation harness plans with the same
 presets, so labels, trials and serving share one set of numbers.
 """
 
@@ -22,6 +23,9 @@ class Gripper:
     pad_width_m: float = 0.02
     finger_thickness_m: float = 0.01
     opening_margin_m: float = 0.02  # opened to width + this (so each finger clears the contact by half of it)
+    # pad-object friction coefficient (rubber pads on plastic, wood, card: 0.6 to 1); faces more oblique to the
+    # closing line than atan(friction) slip (`oblique`)
+    friction: float = 0.8
 
     @property
     def max_width_m(self) -> float:

@@ -105,7 +105,7 @@ def model_input(frame: Frame, model: LoadedModel) -> tuple[np.ndarray, View]:
     cfg = model.manifest.preprocess
     cam = frame.camera
     try:
-        crop = choose_crop(frame.depth_m, cfg, (cam.fx + cam.fy) / 2, frame.request.options.roi)
+        crop = choose_crop(frame.depth_m, cfg, (cam.fx + cam.fy) / 2, frame.request.options.roi, model.any_size)
     except NoValidDepth as exc:
         raise invalid(str(exc), "depth", "no_valid_depth") from exc
     except ValueError as exc:

@@ -94,6 +94,8 @@ class PixelGrasp:
     # measured: then width_px holds the chord, a length in the image like a paper model's width)
     ranking: float | None = None  # what grasps are ordered by: Q smoothed with select_sigma (`candidates`)
     reason: str | None = None  # why the view says it cannot be executed (`service.executable`); None: it can
+    end_depths_m: tuple[float, float] | None = None  # a measured chord's ends: the depth where each pad meets the
+    # object, so the opening is measured between points in space (a side face seen obliquely adds no width)
 
 
 def wrap_angle(angle: float | np.ndarray) -> float | np.ndarray:
@@ -223,17 +225,33 @@ def candidates(
             chord = measure_chord(height_m, r, c, angle, unit, gripper.jaw_reach_m, gripper.pad_gap_m * px_per_m,
                                   None if view is None else view.seen,
                                   (gripper.opening_margin_m / 2 + gripper.finger_thickness_m) * px_per_m)
+        end_depths = None
         if chord is not None:
             u += chord.midpoint_px * math.cos(angle)
             v -= chord.midpoint_px * math.sin(angle)
             width_px, width_m = chord.length_px, None
+            if view is not None:
+                end_depths = chord_end_depths(view.depth_m, u, v, float(angle), width_px)
         reason = None
         if view is not None and measured:
             reason = view_reason(view, u, v, float(angle), chord, gripper, px_per_m)
         elif view is not None and not view.support.found:
             reason = "no_support"
         yield PixelGrasp(u=u, v=v, angle=float(angle), width_px=width_px, quality=quality, width_m=width_m,
-                         ranking=float(ranked[r, c]), reason=reason)
+                         ranking=float(ranked[r, c]), reason=reason, end_depths_m=end_depths)
+
+
+def chord_end_depths(depth_m: np.ndarray, u: float, v: float, angle: float, width_px: float) -> tuple[float, float]:
+    """The depth at each end of a chord centred at map point (u, v), read one pixel inside the end: the top edge
+    of a vertical side, or the point of a sloped or obliquely seen side where the pads meet it."""
+    rows, cols = depth_m.shape
+    reach = max(width_px / 2 - 1.0, 0.0)
+    ends = []
+    for side in (1.0, -1.0):
+        col = int(np.clip(round(u + side * reach * math.cos(angle)), 0, cols - 1))
+        row = int(np.clip(round(v - side * reach * math.sin(angle)), 0, rows - 1))
+        ends.append(float(depth_m[row, col]))
+    return ends[0], ends[1]
 
 
 def decode_grasps(

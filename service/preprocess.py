@@ -30,6 +30,7 @@ import numpy as np
 
 KINDS = ("paper", "metric")
 MIN_CROP_PX = 16  # a metric crop smaller than this holds too little of the frame to find a grasp in
+SIZE_STEP_PX = 16  # a whole view's sides are multiples of this (the U-Net pools four times)
 
 
 class NoValidDepth(ValueError):
@@ -104,13 +105,15 @@ class Crop:
 
 
 def choose_crop(depth_m: np.ndarray, cfg: PreprocessConfig, focal_px: float,
-                roi: tuple[int, int, int, int] | None = None) -> Crop:
+                roi: tuple[int, int, int, int] | None = None, whole: bool = False) -> Crop:
     """The square fed to the model: centred on the frame by default, or on the request's roi [x, y, w, h].
 
     A roi must lie inside the frame (ValueError otherwise). Paper view: a non-square roi becomes the square of its
     longer side, shifted to stay inside the frame (a non-uniform resize would distort grasp angles). Metric view:
     the side is metric (`field_of_view_m` at z_ref) unless the roi asks for more; NoValidDepth when no reading near
-    the centre gives z_ref, or when the scene is so far that the crop would be a few pixels.
+    the centre gives z_ref, or when the scene is so far that the crop would be a few pixels. With `whole` (a network
+    that takes any input size) the metric view keeps its scale and grows instead: it covers the whole frame, or the
+    roi (never less than one metric square), in `out_size` model pixels, a multiple of SIZE_STEP_PX.
     """
     height, width = depth_m.shape[:2]
     short = min(height, width)
@@ -123,6 +126,11 @@ def choose_crop(depth_m: np.ndarray, cfg: PreprocessConfig, focal_px: float,
         z_ref = reference_depth(depth_m, centre, cfg, focal_px)
         z_scale = scale_depth(depth_m, centre, cfg.field_of_view_m * focal_px / z_ref, z_ref, cfg)
         side = int(round(cfg.field_of_view_m * focal_px / z_scale))
+        if whole and side >= MIN_CROP_PX:
+            wanted = max(width, height) if roi is None else max(w, h, side)
+            out = int(np.ceil(wanted * cfg.input_size / side / SIZE_STEP_PX)) * SIZE_STEP_PX
+            size = int(round(out * side / cfg.input_size))
+            return Crop(int(round(centre[0] - size / 2)), int(round(centre[1] - size / 2)), size, out, z_ref)
         if roi is not None:
             side = max(side, w, h)
         if side < MIN_CROP_PX:
@@ -331,9 +339,11 @@ def scale_depth(depth_m: np.ndarray, centre: tuple[float, float], side: float, z
 class View:
     """What the model's input shows, in its pixels, beyond the input itself: the height of every pixel above the
     support (metres, unclipped, holes inpainted), which pixels hold a reading of the frame (`seen`: not a hole,
-    not padding beyond the frame), and the support that was found. Validity is judged on it."""
+    not padding beyond the frame), the depth itself (holes inpainted, padding on the support), and the support that
+    was found. Validity is judged on it; a chord's ends are placed in space at their own depths."""
 
     height_m: np.ndarray
+    depth_m: np.ndarray
     seen: np.ndarray
     support: Support
     crop: Crop
@@ -365,7 +375,7 @@ def depth_view(depth_m: np.ndarray, crop: Crop, cfg: PreprocessConfig) -> tuple[
     small[pad] = plane[pad]
     filled = inpaint_depth(small, cfg.inpaint_radius_px)
     height_m = plane - filled
-    view = View(height_m=height_m, seen=seen, support=support, crop=crop)
+    view = View(height_m=height_m, depth_m=filled, seen=seen, support=support, crop=crop)
     if cfg.kind == "metric":
         return np.clip(height_m / cfg.relief_scale_m, -1.0, 1.0).astype(np.float32), view
     return normalise_depth(filled, cfg), view

@@ -113,6 +113,13 @@ class LoadedModel:
         return self.sessions[max(self.sessions)]
 
     @property
+    def any_size(self) -> bool:
+        """Whether the network takes inputs of any height and width (`model_export.graph.any_input_size`), so the
+        service shows it the whole frame at the trained scale instead of one input_size square."""
+        shape = self.session.get_inputs()[0].shape
+        return len(shape) == 4 and not all(isinstance(d, int) for d in shape[2:])
+
+    @property
     def provider(self) -> str:
         """The execution provider onnxruntime actually uses (it falls back to the CPU if CUDA cannot start)."""
         return self.session.get_providers()[0]

@@ -111,6 +111,8 @@ class GripperOptions(BaseModel):
     finger_thickness_m: Metres | None = Field(None, description="a finger's extent along the closing line")
     opening_margin_m: Annotated[float, Field(ge=0.0, le=1.0)] | None = Field(
         None, description="opened to the chord plus this before closing")
+    friction: Annotated[float, Field(gt=0.0, le=5.0)] | None = Field(
+        None, description="pad-object friction coefficient: faces more oblique than atan(friction) are `oblique`")
 
     def geometry(self) -> Gripper:
         return gripper(self.preset, **self.model_dump(exclude={"preset"}))
@@ -204,7 +206,8 @@ class GraspOut(BaseModel):
     reason: str | None = Field(
         None, description="why the grasp is invalid: no_support (no surface found under the scene), no_object (bare "
         "support, floor or padding under the centre), edge (the chord or a finger runs into the view's edge or "
-        "missing depth), collision (a finger would land on other relief), no_depth, too_wide, outside_roi, "
+        "missing depth), collision (a finger would land on other relief), oblique (a pad would meet a corner or a "
+        "slanted face, outside its friction cone), no_depth, too_wide, outside_roi, "
         "outside_workspace, below_table"
     )
     pixel: PixelOut

@@ -11,7 +11,9 @@ from onnx import helper, numpy_helper
 
 from model_export.evaluate import onnx_predictor
 from model_export.graph import (
+    any_input_size,
     channels_last_depth_to_space,
+    fix_input_size,
     fuse_output_heads,
     optimise_file,
     outputs_agree,
@@ -84,7 +86,8 @@ def test_optimise_file_rewrites_in_place_and_records_the_new_checksum(unet: Path
     for want, got in zip(expected, onnx_predictor(unet)(x), strict=True):
         np.testing.assert_allclose(got, want, atol=1e-6)
     manifest_text = unet.with_suffix(".json").read_text()
-    assert optimise_file(unet) == {"model": "small_rgbd", "fused_heads": 0, "channels_last_shuffles": 0}
+    assert optimise_file(unet) == {"model": "small_rgbd", "fused_heads": 0, "channels_last_shuffles": 0,
+                                   "any_input_size": 0}
     assert unet.with_suffix(".json").read_text() == manifest_text  # a second run changes nothing
     assert json.loads(manifest_text)["evaluation"] == json.loads(json.dumps(old.evaluation))
 
@@ -129,6 +132,7 @@ def int8_with_depth_to_space(unet: Path, monkeypatch: pytest.MonkeyPatch) -> Pat
     """An int8 variant as quantising made it before its shuffles were spelt channels-last."""
     optimise_file(unet)
     monkeypatch.setattr("model_export.quantize.channels_last_depth_to_space", lambda model: 0)
+    monkeypatch.setattr("model_export.quantize.any_input_size", lambda model: 0)  # as made before that, too
     rng = np.random.default_rng(5)
     out, _ = make_variant(unet, "int8", [rng.random((4, 304, 304), dtype=np.float32) for _ in range(2)])
     assert "DepthToSpace" in ops(onnx.load(out))
@@ -179,4 +183,33 @@ def test_optimise_file_makes_an_int8_variants_shuffles_channels_last_in_place(in
     assert new.evaluation == old.evaluation and new.check == old.check  # exact: every recorded figure stands
     for want, got in zip(expected, onnx_predictor(path)(x), strict=True):
         np.testing.assert_array_equal(got, want)
-    assert optimise_file(path) == {"model": new.name, "fused_heads": 0, "channels_last_shuffles": 0}
+    assert optimise_file(path) == {"model": new.name, "fused_heads": 0, "channels_last_shuffles": 0,
+                                   "any_input_size": 0}
+
+
+@pytest.mark.parametrize("variant", ["float32", "int8"])
+def test_any_input_size_keeps_the_maps_and_takes_a_whole_frame(unet: Path, variant: str) -> None:
+    optimise_file(unet)
+    path = unet
+    if variant == "int8":
+        rng = np.random.default_rng(5)
+        path, _ = make_variant(unet, "int8", [rng.random((4, 304, 304), dtype=np.float32) for _ in range(2)])
+        fix_input_size(model := onnx.load(path), 304, 304)  # the variant as the exporter fixed it, to compare
+    else:
+        model = onnx.load(path)
+    fixed = onnx.ModelProto()
+    fixed.CopyFrom(model)
+    fix_input_size(fixed, 304, 304)
+    free = onnx.load(path)
+    any_input_size(free)
+    assert outputs_agree(fixed, free) == 0.0
+    import onnxruntime as ort
+
+    session = ort.InferenceSession(free.SerializeToString(), providers=["CPUExecutionProvider"])
+    x = np.random.default_rng(7).random((1, 4, 160, 224), dtype=np.float32)
+    maps = session.run(None, {"input": x})
+    assert [m.shape for m in maps] == [(1, 1, 160, 224)] * 4
+    # a fully convolutional network: the middle of a bigger frame sees what a frame of its own size sees, up to
+    # the receptive field's reach from the border
+    inner = session.run(None, {"input": np.ascontiguousarray(x[:, :, 32:128, 64:160])})
+    np.testing.assert_allclose(maps[0][0, 0, 80, 112], inner[0][0, 0, 48, 48], atol=0.05)
