@@ -102,10 +102,10 @@ def decode_frame(req: GraspInput, settings: Settings, side: Executor) -> Frame:
 
 
 def model_input(frame: Frame, model: LoadedModel) -> tuple[np.ndarray, View]:
-    cfg = model.manifest.preprocess
-    cam = frame.camera
+    cfg, cam, options = model.manifest.preprocess, frame.camera, frame.request.options
+    whole = model.any_size and options.view == "whole"
     try:
-        crop = choose_crop(frame.depth_m, cfg, (cam.fx + cam.fy) / 2, frame.request.options.roi, model.any_size)
+        crop = choose_crop(frame.depth_m, cfg, (cam.fx + cam.fy) / 2, options.roi, whole)
     except NoValidDepth as exc:
         raise invalid(str(exc), "depth", "no_valid_depth") from exc
     except ValueError as exc:

@@ -127,8 +127,12 @@ class Options(BaseModel):
         "takes precedence over mode"
     )
     roi: Annotated[list[int], Field(min_length=4, max_length=4)] | None = Field(
-        None, description="[x, y, w, h] in frame pixels; the model sees the square around it"
+        None, description="[x, y, w, h] in frame pixels: the view narrows to the square around it (never rescaled) "
+        "and grasps outside it are invalid (outside_roi)"
     )
+    view: Literal["whole", "square"] = Field(
+        "whole", description="whole: the network sees the whole frame (or roi) at its trained scale; square: one "
+        "trained-size square at the frame's (or roi's) centre, several times cheaper")
     top_k: int = Field(1, ge=1, le=100, description="grasps returned, best first, after non-maximum suppression")
     min_quality: float = Field(0.0, ge=0.0, le=1.0)
     workspace: Workspace | None = None

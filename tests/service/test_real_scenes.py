@@ -143,3 +143,12 @@ def test_valid_grasps_come_first_ranked_by_the_figure_reported(client):
     assert flags == sorted(flags, reverse=True)
     valid = [g["ranking"] for g in grasps if g["valid"]]
     assert valid == sorted(valid, reverse=True)
+
+
+def test_boxes_near_the_frame_corners_are_all_grasped_at_the_trained_scale(client):
+    boxes = [Box(0.5 + dx, dy, 0.04, 0.08) for dx in (-0.21, 0.21) for dy in (-0.13, 0.13)]
+    grasps = ask(client, render_depth(Scene(boxes), TOP), TOP, top_k=8)
+    assert_trustworthy(grasps, boxes)
+    valid = [g["robot"] for g in grasps if g["valid"]]
+    grasped = {i for i, b in enumerate(boxes) for r in valid if b.holds(r["x"], r["y"])}
+    assert grasped == {0, 1, 2, 3}

@@ -109,3 +109,11 @@ def test_a_rim_beyond_a_bridged_groove_ends_the_chord_at_the_rim(groove_px, rim_
     rim = box_relief((145.0 + groove_px + rim_px / 2, 150.0), rim_px, 100.0, 0.0)
     chord = measure_chord(np.maximum(left, rim), 150, 130, 0.0, 122.0, 0.025, GAP_PX)
     assert chord.length_px == pytest.approx(30.0 + groove_px + rim_px, abs=1.0)
+
+
+def test_a_closing_line_across_a_corner_meets_oblique_faces_and_a_square_one_does_not():
+    height = box_relief((150.0, 150.0), 60.0, 60.0, 0.0)
+    square = measure_chord(height, 150, 150, 0.0, 122.0, PANDA.jaw_reach_m, GAP_PX)
+    diagonal = measure_chord(height, 140, 160, math.pi / 4, 122.0, PANDA.jaw_reach_m, GAP_PX)
+    assert square.contact_slope < 0.1
+    assert diagonal.contact_slope > PANDA.friction

@@ -117,3 +117,14 @@ def test_a_measured_opening_is_the_box_chord_at_any_height_and_with_any_camera(w
         for h in HEIGHTS:
             g = grasp_at_centre(0.07, h, width, rows, fx, roi, angle=across, post=measured)  # the map says 7 cm
             assert g["robot"]["width_m"] == pytest.approx(BOX[0], abs=0.002), (width, fx, h)
+
+
+@pytest.mark.parametrize("roi", [None, (100, 80, 200, 150), (300, 200, 40, 40)])
+def test_the_whole_view_keeps_the_metric_scale_and_covers_the_frame_or_roi(roi):
+    depth, _ = box_frame(0.45, 640, 480, 474.0)
+    focal = (474.0 + 471.0) / 2
+    square = choose_crop(depth, PRE, focal)
+    whole = choose_crop(depth, PRE, focal, roi, whole=True)
+    assert whole.out_size % 16 == 0 and whole.scale == pytest.approx(square.scale, rel=0.01)
+    wanted = 640 if roi is None else max(roi[2], roi[3], square.size)
+    assert whole.size >= wanted
