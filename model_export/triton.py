@@ -20,13 +20,14 @@ DTYPES = {onnx.TensorProto.FLOAT: "TYPE_FP32", onnx.TensorProto.FLOAT16: "TYPE_F
 
 
 def graph_io(path: Path) -> tuple[dict[str, tuple[str, list[int]]], dict[str, tuple[str, list[int]]]]:
-    """{name: (triton dtype, dims without the batch axis)} for the graph's inputs and outputs."""
+    """{name: (triton dtype, dims without the batch axis)} for the graph's inputs and outputs; -1 where an axis
+    takes any size (the networks' height and width: the service sends whole frames)."""
 
     def describe(values) -> dict[str, tuple[str, list[int]]]:
         out = {}
         for v in values:
             t = v.type.tensor_type
-            dims = [d.dim_value for d in t.shape.dim[1:]]
+            dims = [d.dim_value if d.dim_value > 0 else -1 for d in t.shape.dim[1:]]
             out[v.name] = (DTYPES[t.elem_type], dims)
         return out
 

@@ -22,7 +22,7 @@ def models(tmp_path) -> Path:
 
 def parse_tensors(config: str, kind: str) -> dict[str, tuple[str, list[int]]]:
     block = re.search(rf"^{kind} \[(.*?)^\]", config, re.S | re.M).group(1)
-    found = re.findall(r'name: "(\w+)"\s+data_type: (\w+)\s+dims: \[ ([\d, ]+) \]', block)
+    found = re.findall(r'name: "(\w+)"\s+data_type: (\w+)\s+dims: \[ ([-\d, ]+) \]', block)
     return {n: (t, [int(d) for d in dims.split(",")]) for n, t, dims in found}
 
 
@@ -60,3 +60,12 @@ def test_a_variant_is_served_beside_its_original_not_over_it(models, tmp_path):
     configs = build_repository(models, out)
     assert sorted(c.parent.name for c in configs) == ["ugnet_depth", "ugnet_rgbd", "ugnet_rgbd_int8"]
     assert sha256_file(out / "ugnet_rgbd" / "1" / "model.onnx") == sha256_file(models / "ugnet_rgbd.onnx")
+
+
+def test_a_shipped_network_that_takes_any_size_is_declared_with_variable_height_and_width():
+    from model_export.triton import graph_io
+    from service.settings import DEFAULT_MODEL_DIR
+
+    inputs, outputs = graph_io(DEFAULT_MODEL_DIR / "ugnet_depth_int8.onnx")
+    assert inputs["input"] == ("TYPE_FP32", [1, -1, -1])
+    assert all(dims == [1, -1, -1] for _, dims in outputs.values())
