@@ -29,6 +29,8 @@ BENCHMARKS = {
                                              "GMAC, ONNX size, raw and pipeline latency, offline accuracy"),
     "ort-tuning": ("bench.ort_tuning", "sweep onnxruntime session options on raw session.run and say which the "
                                        "service should use"),
+    "views": ("bench.views", "the whole frame at the trained scale beside one trained-size square, at 35 / 45 / "
+                             "55 / 70 cm: latency, throughput and input size"),
     "oip": ("bench.oip", "Open Inference Protocol with tritonclient: one frame as JSON and as binary tensor data, "
                          "against raw session.run"),
 }

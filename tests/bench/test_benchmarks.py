@@ -103,3 +103,11 @@ def test_oip_times_json_and_binary_tritonclient_requests(model_dir: Path, tmp_pa
     assert all(e["client"]["n"] >= 5 for e in result["encodings"].values())
     assert result["encodings"]["binary"]["request_bytes"] < result["encodings"]["json"]["request_bytes"]
     assert result["raw_session_run"]["n"] >= 5 and result["json_p50_over_binary_p50"] > 0
+
+
+def test_views_times_the_whole_frame_beside_the_square_at_each_height(model_dir: Path, tmp_path: Path) -> None:
+    result = run_bench("views", model_dir, tmp_path, "--heights", "0.45", "0.70")
+    rows = {(r["height_m"], r["view"]): r for r in result["rows"]}
+    assert set(rows) == {(h, v) for h in (0.45, 0.70) for v in ("square", "whole")}
+    assert all(r["p50_ms"] > 0 and r["concurrent_per_s"] > 0 and r["input_px"] % 16 == 0 for r in rows.values())
+    assert set(result["whole_over_square_p50"]) == {"0.45", "0.70"} and "goal_met" in result
