@@ -120,17 +120,17 @@ def measure_chord(height_m: np.ndarray, row: int, col: int, angle: float, max_le
         centre_line = _bilinear(height_m, xs[:, 1], ys[:, 1])
         closed = all(_confirmed(seen, xs[side, 1], ys[side, 1], centre_line[side], ends[side], level, confirm_px)
                      for side in (0, 1))
-    slope = _contact_slope(height_m, row, col, ax, ay, steps[:n_chord], level, gap, ends) if closed else 0.0
+    slope = _contact_slope(height_m, row, col, ax, ay, steps[:n_chord], level, gap) if closed else 0.0
     return Chord(length_px=ends[0] + ends[1], midpoint_px=(ends[0] - ends[1]) / 2, closed=closed,
                  contact_slope=slope)
 
 
 def _contact_slope(height_m: np.ndarray, row: int, col: int, ax: float, ay: float, steps: np.ndarray, level: float,
-                   gap: int, ends: list[float]) -> float:
-    """How oblique the faces the pads meet are: on two lines CONTACT_OFFSET_PX either side of the closing line,
-    how far the chord's ends lie from its own ends (`ends`, per side), per pixel across — a slanted face or a corner
-    moves them. A line whose start is off the object (a grasp near a thin part's end) or that never leaves it says
-    nothing."""
+                   gap: int) -> float:
+    """How oblique the faces the pads meet are: the chord's ends on two lines CONTACT_OFFSET_PX either side of the
+    closing line, compared side by side (a central difference: a round side, symmetric about the line, reads
+    square, as its contact normal lies along the line; a slanted face moves the two ends apart). A line whose start
+    is off the object (a grasp near a thin part's end) says nothing; nor does a side found on one line only."""
     along = np.array([1.0, -1.0])[:, None, None] * steps
     offsets = np.array([-CONTACT_OFFSET_PX, CONTACT_OFFSET_PX])
     across = (offsets[:, None] + np.array(CHORD_LINES_PX)[None, :]).ravel()[None, :, None]
@@ -139,10 +139,9 @@ def _contact_slope(height_m: np.ndarray, row: int, col: int, ax: float, ay: floa
     profiles = np.median(samples, axis=2)
     steepest = 0.0
     for side in (0, 1):
-        for profile in profiles[side]:
-            end = _leaves_at(profile, level, gap) if profile[0] >= level else None
-            if end is not None:
-                steepest = max(steepest, abs(end - ends[side]) / CONTACT_OFFSET_PX)
+        ends = [_leaves_at(p, level, gap) if p[0] >= level else None for p in profiles[side]]
+        if None not in ends:
+            steepest = max(steepest, abs(ends[0] - ends[1]) / (2 * CONTACT_OFFSET_PX))
     return steepest
 
 

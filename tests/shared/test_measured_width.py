@@ -111,9 +111,12 @@ def test_a_rim_beyond_a_bridged_groove_ends_the_chord_at_the_rim(groove_px, rim_
     assert chord.length_px == pytest.approx(30.0 + groove_px + rim_px, abs=1.0)
 
 
-def test_a_closing_line_across_a_corner_meets_oblique_faces_and_a_square_one_does_not():
+def test_a_closing_line_slanted_to_a_box_face_is_oblique_and_a_square_one_or_a_round_side_is_not():
     height = box_relief((150.0, 150.0), 60.0, 60.0, 0.0)
     square = measure_chord(height, 150, 150, 0.0, 122.0, PANDA.jaw_reach_m, GAP_PX)
-    diagonal = measure_chord(height, 140, 160, math.pi / 4, 122.0, PANDA.jaw_reach_m, GAP_PX)
+    slanted = measure_chord(height, 165, 150, math.pi / 4, 122.0, PANDA.jaw_reach_m, GAP_PX)  # 45 deg to both faces
     assert square.contact_slope < 0.1
-    assert diagonal.contact_slope > PANDA.friction
+    assert slanted.contact_slope == pytest.approx(1.0, abs=0.15) and slanted.contact_slope > PANDA.friction
+    yy, xx = np.mgrid[0:SIZE, 0:SIZE]
+    disc = ((xx - 150.0) ** 2 + (yy - 150.0) ** 2 <= 20.0**2).astype(np.float32) * 0.05  # a standing cylinder
+    assert measure_chord(disc, 150, 150, 0.7, 122.0, PANDA.jaw_reach_m, GAP_PX).contact_slope < 0.1
