@@ -18,6 +18,7 @@ CHORD_STEP_PX = 0.5  # the closing line is sampled every half map pixel
 MIN_CHORD_RELIEF_M = 0.004  # below this height the line is on the table: the pads pass over it
 WALL_LOOKBACK_PX = 3.0  # a wall's top is read this far inside the crossing (wider than the relief's edge blur)
 CONTACT_OFFSET_PX = 8.0  # the faces the pads meet are read on lines this far either side of the closing line
+PLANAR_TOLERANCE_PX = 2.0  # three ends this close to a straight line lie on one flat face
 CHORD_LINES_PX = (-1.0, 0.0, 1.0)  # the profile is the median of three parallel lines (one noisy reading is no edge)
 
 
@@ -120,17 +121,18 @@ def measure_chord(height_m: np.ndarray, row: int, col: int, angle: float, max_le
         centre_line = _bilinear(height_m, xs[:, 1], ys[:, 1])
         closed = all(_confirmed(seen, xs[side, 1], ys[side, 1], centre_line[side], ends[side], level, confirm_px)
                      for side in (0, 1))
-    slope = _contact_slope(height_m, row, col, ax, ay, steps[:n_chord], level, gap) if closed else 0.0
+    slope = _contact_slope(height_m, row, col, ax, ay, steps[:n_chord], level, gap, ends) if closed else 0.0
     return Chord(length_px=ends[0] + ends[1], midpoint_px=(ends[0] - ends[1]) / 2, closed=closed,
                  contact_slope=slope)
 
 
 def _contact_slope(height_m: np.ndarray, row: int, col: int, ax: float, ay: float, steps: np.ndarray, level: float,
-                   gap: int) -> float:
-    """How oblique the faces the pads meet are: the chord's ends on two lines CONTACT_OFFSET_PX either side of the
-    closing line, compared side by side (a central difference: a round side, symmetric about the line, reads
-    square, as its contact normal lies along the line; a slanted face moves the two ends apart). A line whose start
-    is off the object (a grasp near a thin part's end) says nothing; nor does a side found on one line only."""
+                   gap: int, ends: list[float]) -> float:
+    """How slanted the flat faces the pads meet are: the chord's ends on two lines CONTACT_OFFSET_PX either side of
+    the closing line, per pixel across (a central difference), where the three ends of a side lie on one straight
+    face (its second difference under PLANAR_TOLERANCE_PX). A round side reads square, as its contact normal lies
+    along the line; an irregular side, whose ends jump between parts, says nothing (a parallel jaw turns such an
+    object into its grip); so does a line whose start is off the object or that never leaves it."""
     along = np.array([1.0, -1.0])[:, None, None] * steps
     offsets = np.array([-CONTACT_OFFSET_PX, CONTACT_OFFSET_PX])
     across = (offsets[:, None] + np.array(CHORD_LINES_PX)[None, :]).ravel()[None, :, None]
@@ -139,9 +141,10 @@ def _contact_slope(height_m: np.ndarray, row: int, col: int, ax: float, ay: floa
     profiles = np.median(samples, axis=2)
     steepest = 0.0
     for side in (0, 1):
-        ends = [_leaves_at(p, level, gap) if p[0] >= level else None for p in profiles[side]]
-        if None not in ends:
-            steepest = max(steepest, abs(ends[0] - ends[1]) / (2 * CONTACT_OFFSET_PX))
+        low, high = (_leaves_at(p, level, gap) if p[0] >= level else None for p in profiles[side])
+        if low is None or high is None or abs(low + high - 2 * ends[side]) > PLANAR_TOLERANCE_PX:
+            continue
+        steepest = max(steepest, abs(high - low) / (2 * CONTACT_OFFSET_PX))
     return steepest
 
 
