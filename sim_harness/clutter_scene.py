@@ -18,8 +18,8 @@ from scipy.spatial.transform import Rotation
 from sim_harness.catalogue import ObjectSpec, draw_spec
 from sim_harness.hulls import UnusableMesh
 from sim_harness.objects import LoadedObject, ObjectLoader, TextureBank, random_appearance
-from sim_harness.physics import Part, Physics, Pose
-from sim_harness.scene import Scene, SceneConfig, _settle, _table
+from sim_harness.physics import Physics, Pose
+from sim_harness.scene import Scene, SceneConfig, _settle, _table, open_box_parts
 
 SCENE_KINDS = ("pile", "packed")
 
@@ -45,9 +45,7 @@ def inside_workspace(position: Sequence[float], cfg: ClutterSceneConfig) -> bool
 
 def _box(physics: Physics, cfg: ClutterSceneConfig) -> int:
     """Four static walls around the table centre (one compound body)."""
-    h, t, z = cfg.box_half_m, cfg.box_wall_m / 2, cfg.box_height_m / 2
-    walls = [Part("box", half_extents=(h + 2 * t, t, z), position=(0.0, s * (h + t), z)) for s in (-1, 1)]
-    walls += [Part("box", half_extents=(t, h, z), position=(s * (h + t), 0.0, z)) for s in (-1, 1)]
+    walls = open_box_parts((cfg.box_half_m, cfg.box_half_m), cfg.box_height_m, cfg.box_wall_m)
     return physics.create_body(walls, 0.0, Pose((0.0, 0.0, 0.0)), (0.5, 0.5, 0.5, 1.0))
 
 

@@ -190,6 +190,14 @@ class Physics:
     def load_texture(self, path: str) -> int:
         return p.loadTexture(path, physicsClientId=self.client)
 
+    def mass(self, body: int, link: int = -1) -> float:
+        """Mass in kg; 0 for a fixed (static) body such as the table."""
+        return p.getDynamicsInfo(body, link, physicsClientId=self.client)[0]
+
+    def closest_points(self, body_a: int, body_b: int, max_distance_m: float) -> list[tuple]:
+        """Pairs of points of the two bodies nearer than `max_distance_m` where they stand now (no step taken)."""
+        return p.getClosestPoints(body_a, body_b, max_distance_m, physicsClientId=self.client)
+
     def contacts(self, body_a: int, body_b: int, link_a: int | None = None) -> list[tuple]:
         kwargs = {} if link_a is None else {"linkIndexA": link_a}
         return p.getContactPoints(body_a, body_b, physicsClientId=self.client, **kwargs)

@@ -1,10 +1,11 @@
 """Replay: execute the grasps of a recorded trial run again with another robot, to tell what lost them.
 
-Each recorded trial's scene is rebuilt from its seed (same object, resting pose and look) and the grasp the planner
-chose then is executed again, without asking the planner, by `--robot`. With the labeller's floating gripper
-(`--robot floating`) this separates the two causes a Panda failure can have: a grasp the floating gripper holds was
-lost by the hand (finger shape, control), one it drops too was a poor grasp. Writes OUT/replay.json: per trial both
-outcomes, and the counts of trials held by both, by the original robot only, by the replay only, and by neither.
+Each recorded trial's scene is rebuilt from its seed and scene (same object, layout, resting pose and look) and the
+grasp the planner chose then is executed again, without asking the planner, by `--robot`. With the labeller's
+floating gripper (`--robot floating`) this separates the two causes a Panda failure can have: a grasp the floating
+gripper holds was lost by the hand (finger shape, control), one it drops too was a poor grasp. Writes
+OUT/replay.json: per trial both outcomes, and the counts of trials held by both, by the original robot only, by the
+replay only, and by neither.
 """
 
 from __future__ import annotations
@@ -21,7 +22,9 @@ from tqdm import tqdm
 
 from client.result import parse_grasp
 from sim_harness.catalogue import ObjectSpec, object_set
+from sim_harness.report import scene_of
 from sim_harness.robot import ROBOT_KINDS, make_robot
+from sim_harness.trial_scenes import draw_trial_scene
 from sim_harness.trials import TrialConfig, TrialRunner, read_records, table_z_in_base
 
 
@@ -35,13 +38,15 @@ def replay_trials(records: list[dict[str, Any]], specs: list[ObjectSpec], cfg: T
     out = []
     try:
         for record in tqdm([r for r in records if r["executed"]], desc=f"replay with {robot_kind}", unit="trial"):
-            spec, obj = runner.scene(record["index"], np.random.default_rng(record["seed"]))
+            where = draw_trial_scene(scene_of(record), record["seed"])
+            spec, obj = runner.scene(record["index"], np.random.default_rng(record["seed"]), where.layout)
             if spec.object_id != record["object"]:
                 raise ValueError(f"{record['trial']}: the object set gives {spec.object_id}, the run had "
                                  f"{record['object']}; pass the run's --objects")
             robot = make_robot(robot_kind, runner.physics)
             start = runner.physics.pose(obj.body)
-            again = runner.execute(robot, obj.body, parse_grasp(record["grasp"]), table_z_in_base(robot), start)
+            table_z = table_z_in_base(robot, where.layout.support_z_m)
+            again = runner.execute(robot, obj.body, parse_grasp(record["grasp"]), table_z, start)
             out.append({"trial": record["trial"], "object": record["object"], "height_m": record["height_m"],
                         "robot": record["robot"], "success": record["success"], "replay_robot": robot_kind,
                         "replay_success": again["success"], "replay_opening_m": again["opening_m"],

@@ -1,8 +1,9 @@
 """Summaries of closed-loop trials: summary.json, Table I in Markdown beside the paper's figures, a bar plot.
 
-Works from the `trials.jsonl` records alone, so runs of different modes (one per `trials` command) can be
-merged into one table. Rates are percentages of all trials at that height, as the paper counts them, with Wilson 95 %
-intervals. Failures are counted by cause (`failure_cause`).
+Works from the `trials.jsonl` records alone, so runs of different modes and scenes (one per `trials` command) can
+be merged into one table, a run per mode, robot and scene (records written before there were scenes are the
+table's). The paper's figures stand beside the table scene's only. Rates are percentages of all trials at that
+height, as the paper counts them, with Wilson 95 % intervals. Failures are counted by cause (`failure_cause`).
 """
 from __future__ import annotations
 
@@ -93,28 +94,38 @@ def _group(records: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def scene_of(record: dict[str, Any]) -> str:
+    """A record's trial scene; records written before there were scenes are the table's."""
+    return record.get("scene", "table")
+
+
 def summarise(records: list[dict[str, Any]], config: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Per mode and robot: overall figures and figures per height, with the paper's beside them."""
-    by_run: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    """Per mode, robot and scene: overall figures and figures per height, with the paper's beside the table's."""
+    by_run: dict[tuple[str, str, str], list[dict[str, Any]]] = defaultdict(list)
     for r in records:
-        by_run[(r["mode"], r["robot"])].append(r)
+        by_run[(r["mode"], r["robot"], scene_of(r))].append(r)
     runs = []
-    for (mode, robot), rs in sorted(by_run.items()):
+    for (mode, robot, scene), rs in sorted(by_run.items()):
         heights: dict[float, list[dict[str, Any]]] = defaultdict(list)
         for r in rs:
             heights[round(r["height_m"], 3)].append(r)
         per_height = []
         for h, hs in sorted(heights.items()):
-            paper = PAPER_TABLE_I.get(mode, {}).get(h)
+            paper = PAPER_TABLE_I.get(mode, {}).get(h) if scene == "table" else None
             per_height.append({"height_m": h, **_group(hs),
                                "paper_success_rate": paper[0] if paper else None,
                                "paper_robust_rate": paper[1] if paper else None})
-        runs.append({"mode": mode, "robot": robot, "model": rs[0]["model"], "overall": _group(rs),
+        runs.append({"mode": mode, "robot": robot, "scene": scene, "model": rs[0]["model"], "overall": _group(rs),
                      "per_height": per_height})
     return {"trials": len(records), "runs": runs, "config": config or {},
             "rules": {"success": "gripper not completely closed at home (paper)",
                       "strict_success": "object lifted >= 10 cm and touching both fingers",
                       "robust": "success with quality > 0.5 (paper)"}}
+
+
+def run_label(run: dict[str, Any]) -> str:
+    """`mode / robot`, and `/ scene` for a scene other than the table."""
+    return f"{run['mode']} / {run['robot']}" + ("" if run.get("scene", "table") == "table" else f" / {run['scene']}")
 
 
 def _cell(ours: float | None, paper: float | None) -> str:
@@ -128,7 +139,8 @@ def table_markdown(summary: dict[str, Any]) -> str:
     heights = sorted({h["height_m"] for run in runs for h in run["per_height"]})
     head = ["Observation height (cm)"]
     for run in runs:
-        name = f"{MODE_TITLES.get(run['mode'], run['mode'])} [{run['robot']}]"
+        where = "" if run.get("scene", "table") == "table" else f", {run['scene']}"
+        name = f"{MODE_TITLES.get(run['mode'], run['mode'])} [{run['robot']}{where}]"
         head += [f"{name} success %", f"{name} robust %", f"{name} strict %"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for h in heights:
@@ -146,7 +158,7 @@ def table_markdown(summary: dict[str, Any]) -> str:
     for run in runs:
         o = run["overall"]
         fmt = [("–" if v is None else f"{v:.1f}") for v in (o["planning_ms"]["median"], o["round_trip_ms"]["median"])]
-        timing.append(f"| {run['mode']} / {run['robot']} ({run['model']['name']}) | {o['trials']} | {fmt[0]} | "
+        timing.append(f"| {run_label(run)} ({run['model']['name']}) | {o['trials']} | {fmt[0]} | "
                       f"{fmt[1]} | {o['seconds_per_trial']:.2f} |")
     causes = ["", "| Run | " + " | ".join(f"{c} failures" for c in FAILURE_CAUSES) + " | success, 95 % interval |",
               "|---|" + "---|" * (len(FAILURE_CAUSES) + 1)]
@@ -154,7 +166,7 @@ def table_markdown(summary: dict[str, Any]) -> str:
         o = run["overall"]
         ci = o["success_ci95"]
         interval = "–" if ci is None else f"{o['success_rate']:.1f} % [{ci[0]:.1f}, {ci[1]:.1f}]"
-        causes.append(f"| {run['mode']} / {run['robot']} | " + " | ".join(str(o["failures"][c]) for c in FAILURE_CAUSES)
+        causes.append(f"| {run_label(run)} | " + " | ".join(str(o["failures"][c]) for c in FAILURE_CAUSES)
                       + f" | {interval} |")
     note = ("\nOurs in simulation; the paper's physical-robot figures (Table I) in brackets. Success: the paper's "
             "rule (gripper not completely closed); strict: object lifted >= 10 cm between the fingers.\n")
@@ -179,7 +191,8 @@ def plot_bars(summary: dict[str, Any], path: Path) -> None:
             values = [np.nan if c[key] is None else c[key] for c in cells]
             ax.bar(x + (k - 1.5) * 0.2, values, 0.2, label=label, color=colour)
         ax.set_xticks(x, [f"{c['height_m'] * 100:.0f} cm" for c in cells])
-        ax.set(ylim=(0, 130), ylabel="%", title=f"{MODE_TITLES.get(run['mode'], run['mode'])} / {run['robot']}")
+        ax.set(ylim=(0, 130), ylabel="%", title=f"{MODE_TITLES.get(run['mode'], run['mode'])} / "
+                                                 f"{run_label(run).split(' / ', 1)[1]}")
         ax.legend(fontsize=7, loc="upper center", ncol=2)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -197,9 +210,12 @@ def write_report(records: list[dict[str, Any]], out_dir: Path, config: dict[str,
 
 def record_in_manifests(summary: dict[str, Any], model_dir: Path, objects: str) -> list[str]:
     """Write each served model's closed-loop figures into its manifest (`evaluation.closed_loop`), where the
-    service ranks default models by them; only for the exact ONNX file that ran (same sha256). Returns the names."""
+    service ranks default models by them; only for the exact ONNX file that ran (same sha256), and only the table
+    scene's figures (the paper's conditions, which the ranking compares). Returns the names."""
     written = []
     for run in summary["runs"]:
+        if run.get("scene", "table") != "table":
+            continue
         model = run.get("model") or {}
         path = Path(model_dir) / f"{model.get('name')}.json"
         if not path.is_file():

@@ -5,7 +5,9 @@ between the fingertips with z = approach and x = closing axis (the conventions' 
 knows which it drives. The base sits at `base` in the world, so grasps must come back in the base frame, not the
 simulator's, for trials to succeed: the frames are tested, not assumed.
 The Panda moves by inverse kinematics and joint position control; its reachability check is the workspace test
-of the paper's Algorithm 1. This module plans no grasps and reads no images.
+of the paper's Algorithm 1, with what any arm's motion planner adds: the pose must be kinematically reachable and
+keep the arm and hand off the fixed bodies around (the 20 cm hand does not fit everywhere in a bin). This module
+plans no grasps and reads no images.
 
 PyBullet's kinematics queries (IK, link state) are not in `Physics`, which wraps the simulation for every user;
 they are called here, on the same client, because only the arm needs them.
@@ -87,7 +89,8 @@ class Robot(Protocol):
         """Teleport to the home pose, fingers at `opening_m` (default fully open); call after `restoreState`."""
 
     def reachable(self, tcp: Pose) -> bool:
-        """Whether the TCP can be placed at this pose (inside the workspace, kinematically reachable)."""
+        """Whether the TCP can be placed at this pose (inside the workspace, kinematically reachable, and for an
+        arm, with its links clear of the fixed surroundings: table, floor, bin walls)."""
 
     def move_to(self, tcp: Pose, duration_s: float) -> None:
         """Straight-line TCP motion from the last target."""
@@ -193,7 +196,8 @@ class PandaRobot:
         self._target = self.tcp()
 
     def reachable(self, tcp: Pose) -> bool:
-        """Workspace box, then IK from home refined on a scratch copy of the state, checked by forward kinematics."""
+        """Workspace box, then IK from home refined on a scratch copy of the state, checked by forward kinematics,
+        with the arm there clear of every fixed body (the fingers as they are now: fully open before a grasp)."""
         if not self.workspace.contains(tcp.position):
             return False
         state = self.physics.save_state()
@@ -203,14 +207,20 @@ class PandaRobot:
                 q = self._ik(tcp)
                 self._set_joints(q)
             reached = self.tcp()
+            clear = self._clear_of_fixed_bodies()
         finally:
             self.physics.restore_state(state)
             self.physics.remove_state(state)
         goal = self._nearer_twin(tcp)
         position_error = np.linalg.norm(np.subtract(reached.position, goal.position))
         turn = Rotation.from_quat(reached.orientation).inv() * Rotation.from_quat(goal.orientation)
-        return bool(position_error <= self.config.reach_tolerance_m
+        return bool(clear and position_error <= self.config.reach_tolerance_m
                     and turn.magnitude() <= self.config.reach_tolerance_rad)
+
+    def _clear_of_fixed_bodies(self) -> bool:
+        """Whether no link but the base (mounted where it stands) touches a fixed body where the arm stands now."""
+        fixed = [b for b in self.physics.body_ids() if b != self.body and self.physics.mass(b) == 0.0]
+        return not any(point[3] != -1 for b in fixed for point in self.physics.closest_points(self.body, b, 0.0))
 
     def move_to(self, tcp: Pose, duration_s: float) -> None:
         tcp = self._nearer_twin(tcp)  # before interpolating, so no waypoint flips to the other twin

@@ -1,19 +1,22 @@
 """Closed-loop grasp trials: the paper's Algorithm 1 in simulation, with the planner reached only over HTTP.
 
-One trial: drop and settle one object on the table, capture a noisy RGB-D frame from a camera looking down
-from the given height, POST it to /grasp through `client/` with the intrinsics and `T_base_camera`, re-predict
-(fresh frame) while the grasp is invalid or out of the robot's reach (at most `max_predictions` frames), then
-move above, descend, close, lift and return home. Success by the paper's rule: the gripper is not completely
-closed at home. Strict success: the object is lifted at least 10 cm and touches both fingers. Robust: success
-with quality > 0.5. Planning time: the server's `timing_ms.total` and the client's round trip.
+One trial: drop and settle one object on the table, capture a noisy RGB-D frame from a camera looking down from the
+given height, POST it to /grasp through `client/` with the intrinsics and `T_base_camera`, re-predict (fresh frame)
+while the grasp is invalid or out of the robot's reach (at most `max_predictions` frames), then move above,
+descend, close, lift and return home. `--scene` sets the trial beside a table's edge, in a bin or under a tilted
+camera instead (`trial_scenes.py`); the request then carries that scene's support height as `table_z` and its
+workspace. The robot always grasps top-down, as Algorithm 1: a grasp whose approach (the camera's optical axis) is
+not vertical is executed top-down at its position and yaw. Success by the paper's rule: the gripper is not
+completely closed at home. Strict success: the object is lifted at least 10 cm and touches both fingers. Robust:
+success with quality > 0.5. Planning time: the server's `timing_ms.total` and the client's round trip.
 
-Every trial's generator is seeded from (seed, height, index) alone, so a run is deterministic for a seed, runs
-of different modes meet the same scenes, and an interrupted run resumes where it stopped. Grasps are executed
-as the dataset's labeller tested them (same depth into the object, same table clearance). Output: trials.jsonl
-(one line per trial, enough to replay it), summary.json, table_i.md (Table I beside the paper's) and
+Every trial's generator is seeded from (seed, height, index) alone, so a run is deterministic for a seed, runs of
+different modes (and scenes) meet the same objects, and an interrupted run resumes where it stopped. Grasps are
+executed as the dataset's labeller tested them (same depth into the object, same table clearance). Output:
+trials.jsonl (one line per trial, enough to replay it), summary.json, table_i.md (Table I beside the paper's) and
 table_i.png, written by `report.py`. Each record also carries what a failure's cause is read from: whether the
-grasp centre lay on the object in the frame the planner saw (its segmentation), how far the object was pushed
-while the gripper descended, before it closed, whether the pads touched it right after closing, and how far it moved
+grasp centre lay on the object in the frame the planner saw (its segmentation), how far the object was pushed while
+the gripper descended, before it closed, whether the pads touched it right after closing, and how far it moved
 while they closed.
 """
 from __future__ import annotations
@@ -28,13 +31,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
 from client import Grasp, GraspClient, GraspResult
 from client.overlay import draw_grasps, save_png
 from service.chord import MIN_CHORD_RELIEF_M
 from service.gripper import PANDA
-from sim_harness.camera import CameraConfig, look_at_pose, render
+from sim_harness.camera import CameraConfig, render
 from sim_harness.catalogue import ObjectSpec, object_set
 from sim_harness.noise import add_depth_noise
 from sim_harness.objects import ObjectLoader, TextureBank
@@ -42,8 +46,9 @@ from sim_harness.oracle import OracleService, oracle_grasp
 from sim_harness.physics import Physics, PhysicsConfig, Pose
 from sim_harness.planner import add_planner_arguments, open_planner, planner_name
 from sim_harness.report import record_in_manifests, write_report
-from sim_harness.robot import ROBOT_KINDS, Robot, make_robot
-from sim_harness.scene import build_scene
+from sim_harness.robot import ROBOT_KINDS, Robot, Workspace, make_robot
+from sim_harness.scene import PLAIN_TABLE, Layout, build_scene
+from sim_harness.trial_scenes import SCENES, draw_trial_scene
 
 MODES = ("depth", "grey_depth", "rgbd")
 PAPER_HEIGHTS_M = (0.35, 0.45, 0.55)
@@ -56,6 +61,7 @@ class TrialConfig:
     mode: str = "rgbd"
     robot: str = "floating"
     seed: int = 0
+    scene: str = "table"  # one of trial_scenes.SCENES
     max_predictions: int = 3  # Algorithm 1's re-prediction, at most this many frames per trial
     top_k: int = 5  # per frame, the best of this many grasps that is valid and reachable is executed (paper: 1)
     grasp_depth_m: float = PANDA.jaw_reach_m  # fingertips this far beyond the surface ...
@@ -75,9 +81,11 @@ class TrialConfig:
     robust_quality: float = 0.5
 
 
-def trial_key(mode: str, robot: str, height_m: float, index: int) -> str:
-    """Unique within an output folder, so runs of every mode and robot can share one (and one Table I)."""
-    return f"{mode}_{robot}_h{round(height_m * 100):02d}_{index:03d}"
+def trial_key(mode: str, robot: str, height_m: float, index: int, scene: str = "table") -> str:
+    """Unique within an output folder, so runs of every mode, robot and scene can share one (and one Table I);
+    the table's keys are those runs had before there were other scenes, so its old runs resume."""
+    where = "" if scene == "table" else f"{scene}_"
+    return f"{mode}_{robot}_{where}h{round(height_m * 100):02d}_{index:03d}"
 
 
 def _finite(value: float) -> float | None:
@@ -88,17 +96,35 @@ def _pose_dict(pose: Pose) -> dict[str, list[float]]:
     return {"position": list(pose.position), "orientation": list(pose.orientation)}
 
 
-def table_z_in_base(robot: Robot) -> float:
-    """Height of the table top (world z = 0) in the robot's base frame."""
-    return float((np.linalg.inv(robot.base.matrix()) @ np.array([0.0, 0.0, 0.0, 1.0]))[2])
+def table_z_in_base(robot: Robot, support_z_m: float = 0.0) -> float:
+    """Height of the support (the table top, world z = 0, or a bin's floor at `support_z_m`) in the base frame."""
+    return float((np.linalg.inv(robot.base.matrix()) @ np.array([0.0, 0.0, support_z_m, 1.0]))[2])
+
+
+DOWN = np.array([0.0, 0.0, -1.0])
+VERTICAL_TOLERANCE = 1e-6  # an approach this close to DOWN is executed as it came
+
+
+def top_down(g: Grasp) -> tuple[np.ndarray, tuple[float, ...]]:
+    """(approach, quaternion) the robot executes `g` with: top-down, closing along the returned yaw.
+
+    A camera looking straight down returns the vertical already, and it is used as returned; a tilted camera's
+    grasp comes with its optical axis as the approach, and is turned to the vertical about its centre.
+    """
+    approach = np.asarray(g.robot.approach, float)
+    if np.linalg.norm(approach - DOWN) <= VERTICAL_TOLERANCE:
+        return approach, tuple(g.robot.quaternion)
+    closing = np.array([math.cos(g.robot.yaw), math.sin(g.robot.yaw), 0.0])
+    turned = Rotation.from_matrix(np.column_stack([closing, np.cross(DOWN, closing), DOWN]))
+    return DOWN, tuple(float(q) for q in turned.as_quat())
 
 
 def grasp_tcp(g: Grasp, table_z: float, cfg: TrialConfig) -> tuple[Pose, Pose]:
-    """(pre-grasp, grasp) TCP poses in the base frame for a service grasp: into the object, above the table."""
-    approach = np.asarray(g.robot.approach, float)
+    """(pre-grasp, grasp) TCP poses in the base frame for a service grasp: top-down into the object, above the
+    support."""
+    approach, quat = top_down(g)
     target = np.array([g.robot.x, g.robot.y, g.robot.z]) + cfg.grasp_depth_m * approach
     target[2] = max(target[2], table_z + cfg.tip_clearance_m)
-    quat = tuple(g.robot.quaternion)
     return Pose(tuple(target - cfg.pregrasp_m * approach), quat), Pose(tuple(target), quat)
 
 
@@ -123,10 +149,12 @@ class TrialRunner:
         self.physics.close()
 
     def predict(self, robot: Robot, body: int, T_world_camera: np.ndarray, table_z: float,
-                rng: np.random.Generator) -> tuple[GraspResult, Any, list[str]]:
+                rng: np.random.Generator, workspace: Workspace | None = None) -> tuple[GraspResult, Any, list[str]]:
         """Algorithm 1's capture-predict loop; returns the last result, the accepted grasp (or None), rejections.
 
-        `body` is only read by the oracle planner, which plans on it from the simulator's ground truth."""
+        `body` is only read by the oracle planner, which plans on it from the simulator's ground truth. The request
+        carries `workspace` (default: the robot's)."""
+        workspace = workspace or robot.workspace
         T_base_camera = np.linalg.inv(robot.base.matrix()) @ T_world_camera
         rejected: list[str] = []
         for _ in range(self.cfg.max_predictions):
@@ -136,7 +164,7 @@ class TrialRunner:
                 self.oracle.set_grasp(oracle_grasp(self.physics, body, robot.base))
             result = self.client.predict(
                 depth, asdict(frame.intrinsics), T_base_camera, None if self.cfg.mode == "depth" else frame.rgb,
-                mode=self.cfg.mode, top_k=self.cfg.top_k, table_z=table_z, workspace=robot.workspace.to_wire(),
+                mode=self.cfg.mode, top_k=self.cfg.top_k, table_z=table_z, workspace=workspace.to_wire(),
                 max_width_m=robot.max_opening_m - self.cfg.opening_margin_m)
             reasons = [self._rejection(g, robot, table_z) for g in result.grasps]
             for rank, (g, reason) in enumerate(zip(result.grasps, reasons, strict=True)):
@@ -155,10 +183,11 @@ class TrialRunner:
             return "unreachable"
         return None
 
-    def scene(self, index: int, rng: np.random.Generator) -> tuple[ObjectSpec, Any]:
-        """The trial's object, dropped and settled in a fresh world: the same for the same index and rng state."""
+    def scene(self, index: int, rng: np.random.Generator, layout: Layout = PLAIN_TABLE) -> tuple[ObjectSpec, Any]:
+        """The trial's object, dropped and settled in a fresh world laid out as `layout`: the same for the same
+        index, rng state and layout."""
         spec = self.specs[self._order[index % len(self.specs)]]
-        return spec, build_scene(self.physics, self.loader, [spec], rng, self.textures).objects[0]
+        return spec, build_scene(self.physics, self.loader, [spec], rng, self.textures, layout=layout).objects[0]
 
     def run(self, height_m: float, index: int) -> dict[str, Any]:
         """One trial; returns its record (everything needed to replay and judge it)."""
@@ -166,15 +195,18 @@ class TrialRunner:
         started = time.perf_counter()
         seed = [cfg.seed, round(height_m * 1000), index]
         rng = np.random.default_rng(seed)
-        spec, obj = self.scene(index, rng)
+        where = draw_trial_scene(cfg.scene, seed)
+        spec, obj = self.scene(index, rng, where.layout)
         robot = make_robot(cfg.robot, physics)
         start_pose = physics.pose(obj.body)
-        table_z = table_z_in_base(robot)
-        T_world_camera = look_at_pose(np.zeros(3), height_m)
-        result, accepted, rejected = self.predict(robot, obj.body, T_world_camera, table_z, rng)
+        table_z = table_z_in_base(robot, where.layout.support_z_m)
+        T_world_camera = where.camera_pose(height_m)
+        result, accepted, rejected = self.predict(robot, obj.body, T_world_camera, table_z, rng,
+                                                  where.workspace(robot))
         record: dict[str, Any] = {
-            "trial": trial_key(cfg.mode, cfg.robot, height_m, index), "height_m": height_m, "index": index,
-            "seed": seed, "mode": cfg.mode, "robot": cfg.robot, "object": spec.object_id,
+            "trial": trial_key(cfg.mode, cfg.robot, height_m, index, cfg.scene), "height_m": height_m,
+            "index": index, "seed": seed, "mode": cfg.mode, "robot": cfg.robot,
+            "scene": cfg.scene, "scene_layout": where.describe(), "object": spec.object_id,
             "appearance": asdict(obj.appearance), "object_pose": _pose_dict(start_pose),
             "T_base_camera": (np.linalg.inv(robot.base.matrix()) @ T_world_camera).tolist(),
             "predictions": len(rejected) + (accepted is not None), "rejected": rejected,
@@ -243,13 +275,13 @@ def run_trials(client: GraspClient, specs: list[ObjectSpec], cfg: TrialConfig, o
     records = read_records(log)
     done = {r["trial"] for r in records}
     todo = [(h, i) for h in cfg.heights_m for i in range(cfg.trials_per_height)
-            if trial_key(cfg.mode, cfg.robot, h, i) not in done]
+            if trial_key(cfg.mode, cfg.robot, h, i, cfg.scene) not in done]
     snapshot_dir = out_dir / "snapshots" if snapshots else None
     if snapshot_dir is not None:
         snapshot_dir.mkdir(exist_ok=True)
     runner = TrialRunner(client, specs, cfg, oracle, snapshot_dir, gui)
     try:
-        with log.open("a") as f, tqdm(todo, desc=f"trials {cfg.mode}/{cfg.robot}", unit="trial") as bar:
+        with log.open("a") as f, tqdm(todo, desc=f"trials {cfg.mode}/{cfg.robot}/{cfg.scene}", unit="trial") as bar:
             for height, index in bar:
                 line = json.dumps(runner.run(height, index), allow_nan=False)
                 f.write(line + "\n")
@@ -282,6 +314,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", choices=ROBOT_KINDS, default="floating",
                         help="panda (Franka Panda, IK) or floating (parallel-jaw gripper alone, faster)")
     parser.add_argument("--seed", type=int, default=0, help="seed; a run is deterministic for a seed")
+    parser.add_argument("--scene", choices=SCENES, default="table",
+                        help="table (the paper's, default), table_edge (the table ends 5-9 cm beside the object, "
+                             "the floor 70 cm below in view), bin (inside a 30 x 34 cm bin with 8 cm walls; its "
+                             "inside, less 1 cm along the walls, is the request's workspace) or tilted (the camera "
+                             "30 degrees off the vertical at the same distance; the robot still grasps top-down)")
     parser.add_argument("--max-predictions", type=int, default=3,
                         help="frames to try per trial while the grasp is invalid or unreachable (default 3)")
     parser.add_argument("--top-k", type=int, default=5,
@@ -296,13 +333,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gui", action="store_true", help="open the PyBullet window")
     parser.add_argument("--record", action="store_true",
                         help="with --serve: write the figures of each served model into its manifest "
-                             "(evaluation.closed_loop), which the service ranks its default models by")
+                             "(evaluation.closed_loop), which the service ranks its default models by; only the "
+                             "table scene's figures are written there")
 
 
 def run(args: argparse.Namespace) -> int:
     """Runs `python -m sim_harness trials`; prints the Table I markdown at the end."""
     cfg = TrialConfig(heights_m=tuple(args.heights), trials_per_height=args.trials, mode=args.mode,
-                      robot=args.robot, seed=args.seed, max_predictions=args.max_predictions,
+                      robot=args.robot, seed=args.seed, scene=args.scene, max_predictions=args.max_predictions,
                       top_k=args.top_k)
     specs = object_set(args.objects, args.resize)
     args.out.mkdir(parents=True, exist_ok=True)
