@@ -23,13 +23,18 @@ def exported(trained_run, tmp_path_factory):
     return data, run, out
 
 
-def test_onnx_has_the_named_io_and_a_dynamic_batch_axis(exported):
+def test_onnx_has_the_named_io_and_dynamic_batch_height_and_width(exported):
     _, _, out = exported
     graph = onnx.load(str(out)).graph
     assert [i.name for i in graph.input] == ["input"]
     assert [o.name for o in graph.output] == ["q", "cos2", "sin2", "width"]
     dims = graph.input[0].type.tensor_type.shape.dim
-    assert dims[0].dim_param and [d.dim_value for d in dims[1:]] == [4, 64, 64]
+    assert dims[0].dim_param and dims[1].dim_value == 4 and dims[2].dim_param and dims[3].dim_param
+    import onnxruntime as ort
+
+    session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    maps = session.run(None, {"input": np.zeros((1, 4, 96, 128), np.float32)})
+    assert all(m.shape == (1, 1, 96, 128) for m in maps)
     assert onnx.load(str(out)).opset_import[0].version >= 18
 
 
