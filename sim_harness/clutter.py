@@ -51,7 +51,7 @@ from sim_harness.trials import (
     MODES,
     TrialConfig,
     TrialRunner,
-    add_resize_argument,
+    add_object_arguments,
     centre_on_object,
     read_records,
     table_z_in_base,
@@ -413,10 +413,7 @@ def run_clutter(client: GraspClient, specs: list[ObjectSpec], cfg: ClutterConfig
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of `python -m sim_harness clutter`."""
     add_planner_arguments(parser, "plan on the topmost object's true shape (no model): checks the benchmark itself")
-    parser.add_argument("--objects", default="test",
-                        help="object set as for trials (default test), or a folder of URDF/OBJ files (kept at "
-                             "their native size)")
-    add_resize_argument(parser)
+    add_object_arguments(parser)
     parser.add_argument("--scene", choices=SCENE_KINDS, default="pile",
                         help="pile: dropped into a box that is lifted away; packed: upright, side by side")
     parser.add_argument("--objects-per-round", type=int, default=5, help="objects placed per round (default 5)")

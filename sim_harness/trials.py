@@ -293,8 +293,12 @@ def run_trials(client: GraspClient, specs: list[ObjectSpec], cfg: TrialConfig, o
     return records
 
 
-def add_resize_argument(parser: argparse.ArgumentParser) -> None:
-    """`--resize LO HI`, shared by the commands that take `--objects`."""
+def add_object_arguments(parser: argparse.ArgumentParser) -> None:
+    """`--objects SET` and `--resize LO HI`, shared by trials and clutter."""
+    parser.add_argument("--objects", default="test",
+                        help="object set: test (random_urdfs ids ending in 0, never trained on; default), shapes, "
+                             "toys, adversarial, random_urdfs_train, or a folder of URDF/OBJ files (kept at their "
+                             "native size)")
     parser.add_argument("--resize", type=float, nargs=2, metavar=("LO_M", "HI_M"),
                         help="draw each mesh or URDF object's largest horizontal extent from [LO_M, HI_M] metres "
                              "(default: a folder keeps its objects' native size, named sets their own sizes)")
@@ -303,10 +307,7 @@ def add_resize_argument(parser: argparse.ArgumentParser) -> None:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of `python -m sim_harness trials`."""
     add_planner_arguments(parser, "plan from the object's true shape (no model): checks robot, frames and client")
-    parser.add_argument("--objects", default="test",
-                        help="object set: test (random_urdfs ids ending in 0, never trained on; default), shapes, "
-                             "toys, random_urdfs_train, or a folder of URDF/OBJ files (kept at their native size)")
-    add_resize_argument(parser)
+    add_object_arguments(parser)
     parser.add_argument("--heights", type=float, nargs="+", default=list(PAPER_HEIGHTS_M),
                         help="camera heights above the table in metres (default: the paper's 0.35 0.45 0.55)")
     parser.add_argument("--trials", type=int, default=10, help="trials per height (default 10)")
