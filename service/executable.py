@@ -1,12 +1,12 @@
 """Whether a robot can execute a grasp, judged in the model's view: the rules behind `valid` that need the relief.
 
-A grasp is a promise that the fingers can go where it says (docs/design.md, "Validity"). In the view this means:
+A grasp is a promise that the fingers can go where it says (docs/design.md, "Validity rules"). In the view this means:
 a support was found under the scene (`no_support` otherwise); the centre stands on something above it, never on
 bare table, floor or padding (`no_object`); the chord closed on both sides inside what the camera saw (`edge`); and
 each finger, opened to the chord plus the gripper's margin and lowered to the pads' level, finds its space free of
 other relief — a neighbour, a wall (`collision`), or leaves the view where nothing is known (`edge`); and the pads
-meet faces within their friction cone, not a corner or a face at a slant (`oblique`). The rules in
-the base frame (workspace, table_z, opening) are `service.geometry.validity`'s. No FastAPI or onnxruntime here.
+meet no flat face slanted beyond their friction cone (`oblique`). The rules in the base frame (workspace, table_z,
+opening) are `service.geometry.validity`'s. No FastAPI or onnxruntime here.
 """
 
 from __future__ import annotations
