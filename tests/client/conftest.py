@@ -1,10 +1,14 @@
-"""Fixtures for client tests: a canned /grasp response and a multipart body reader."""
+"""Fixtures for client tests: a canned /grasp response, a loopback server answering with it, and a multipart body
+reader."""
 
 from __future__ import annotations
 
 import email.parser
 import email.policy
+import json
+import threading
 from collections.abc import Callable
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
 import httpx
@@ -69,3 +73,35 @@ def ok_response() -> Callable[[httpx.Request], httpx.Response]:
 @pytest.fixture
 def multipart_parts() -> Callable[[httpx.Request], dict[str, bytes]]:
     return _multipart_parts
+
+
+class CannedServer(BaseHTTPRequestHandler):
+    """Answers every POST with `response` and remembers the request."""
+
+    seen: list[dict] = []
+    response: dict = {}
+
+    def do_POST(self):  # noqa: N802 (http.server API)
+        length = int(self.headers["content-length"])
+        self.seen.append({"path": self.path, "type": self.headers["content-type"], "body": self.rfile.read(length)})
+        payload = json.dumps(self.response).encode()
+        self.send_response(200)
+        self.send_header("content-type", "application/json")
+        self.send_header("content-length", str(len(payload)))
+        self.end_headers()
+        self.wfile.write(payload)
+
+    def log_message(self, *args):
+        pass
+
+
+@pytest.fixture
+def server(grasp_body):
+    httpd = ThreadingHTTPServer(("127.0.0.1", 0), CannedServer)
+    thread = threading.Thread(target=httpd.serve_forever, daemon=True)
+    thread.start()
+    CannedServer.seen.clear()
+    CannedServer.response = grasp_body()
+    yield f"http://127.0.0.1:{httpd.server_address[1]}"
+    httpd.shutdown()
+    httpd.server_close()

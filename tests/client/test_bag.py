@@ -4,8 +4,6 @@ service that records what it was sent; the output bag is read back with rosbags.
 from __future__ import annotations
 
 import json
-import threading
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import cv2
@@ -263,32 +261,6 @@ def test_transform_chain_through_a_moving_frame_is_interpolated_at_each_stamp(tm
         expected = T_BASE_CAMERA.copy()
         expected[0, 3] = x
         assert np.allclose(canned.request(k)["extrinsics"], expected, atol=1e-9)
-
-
-class _Server(BaseHTTPRequestHandler):
-    body: dict = {}
-
-    def do_POST(self):  # noqa: N802 (http.server API)
-        self.rfile.read(int(self.headers["content-length"]))
-        payload = json.dumps(self.body).encode()
-        self.send_response(200)
-        self.send_header("content-type", "application/json")
-        self.send_header("content-length", str(len(payload)))
-        self.end_headers()
-        self.wfile.write(payload)
-
-    def log_message(self, *args):
-        pass
-
-
-@pytest.fixture
-def server(grasp_body):
-    httpd = ThreadingHTTPServer(("127.0.0.1", 0), _Server)
-    _Server.body = grasp_body()
-    threading.Thread(target=httpd.serve_forever, daemon=True).start()
-    yield f"http://127.0.0.1:{httpd.server_address[1]}"
-    httpd.shutdown()
-    httpd.server_close()
 
 
 def test_missing_transform_fails_the_frame_with_both_frames_named(tmp_path, server, capsys):
