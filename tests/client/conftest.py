@@ -105,3 +105,17 @@ def server(grasp_body):
     yield f"http://127.0.0.1:{httpd.server_address[1]}"
     httpd.shutdown()
     httpd.server_close()
+
+
+ROS_FX, ROS_FY, ROS_W, ROS_H = 474.0, 471.0, 640, 480  # the camera the ROS nodes' tests publish as
+
+
+def box_scene_mm(dx: float, seed: int) -> np.ndarray:
+    """Top-down, table 0.45 m below the ROS tests' camera, a 4 x 10 x 3 cm box dx off centre: millimetres as
+    16UC1."""
+    depth = np.full((ROS_H, ROS_W), 0.45, np.float32)
+    u0, v0 = int(ROS_W / 2 + dx * ROS_FX / 0.45), ROS_H // 2
+    bw, bl = int(0.04 * ROS_FX / 0.45), int(0.10 * ROS_FY / 0.45)
+    depth[v0 - bl // 2:v0 + bl // 2, u0 - bw // 2:u0 + bw // 2] = 0.42
+    depth += np.random.default_rng(seed).normal(0, 0.001, depth.shape).astype(np.float32)
+    return np.rint(depth * 1000).astype(np.uint16)

@@ -22,12 +22,13 @@ import pytest
 
 from bench.server import CHECK_ENV, ServiceProcess
 from client.grasp_client import GraspClient
+from tests.client.conftest import ROS_FX, ROS_FY, ROS_H, ROS_W, box_scene_mm
 from tests.tiny_models import build_model
 
 ROOT = Path(__file__).resolve().parents[2]
 SYSTEM_PYTHON = "/usr/bin/python3"
 NODE = "grasp_planner"
-FX, FY, W, H = 474.0, 471.0, 640, 480
+FX, FY, W, H = ROS_FX, ROS_FY, ROS_W, ROS_H
 T_BASE_CAMERA = [[1, 0, 0, 0.5], [0, -1, 0, 0.0], [0, 0, -1, 0.45], [0, 0, 0, 1]]
 IMPORTS = "import rospy, tf2_ros, message_filters, genpy, numpy, httpx, cv2, sensor_msgs.msg, visualization_msgs.msg"
 
@@ -95,19 +96,9 @@ def service(tmp_path_factory):
         yield server.url
 
 
-def box_scene(dx: float, seed: int) -> np.ndarray:
-    """Top-down, table 0.45 m below the camera, a 4 x 10 x 3 cm box dx off centre: millimetres as 16UC1."""
-    depth = np.full((H, W), 0.45, np.float32)
-    u0, v0 = int(W / 2 + dx * FX / 0.45), H // 2
-    bw, bl = int(0.04 * FX / 0.45), int(0.10 * FY / 0.45)
-    depth[v0 - bl // 2:v0 + bl // 2, u0 - bw // 2:u0 + bw // 2] = 0.42
-    depth += np.random.default_rng(seed).normal(0, 0.001, depth.shape).astype(np.float32)
-    return np.rint(depth * 1000).astype(np.uint16)
-
-
 def test_node_publishes_what_the_service_answers_over_http(ros_env, service, tmp_path):
     env, home = ros_env
-    frames = [box_scene(dx, k) for k, dx in enumerate((0.0, 0.03, -0.03))]
+    frames = [box_scene_mm(dx, k) for k, dx in enumerate((0.0, 0.03, -0.03))]
     K = [FX, 0, W / 2, 0, FY, H / 2, 0, 0, 1]
     for k, mm in enumerate(frames):
         np.save(tmp_path / f"depth_{k}.npy", mm)
@@ -156,7 +147,7 @@ def test_node_publishes_what_the_service_answers_over_http(ros_env, service, tmp
 def test_missing_transform_is_reported_with_both_frames(ros_env, service, tmp_path):
     """A base frame nobody publishes: the node answers on grasp/result with an error naming both frames."""
     env, home = ros_env
-    np.save(tmp_path / "depth_0.npy", box_scene(0.0, 0))
+    np.save(tmp_path / "depth_0.npy", box_scene_mm(0.0, 0))
     (tmp_path / "camera.json").write_text(json.dumps({"K": [FX, 0, W / 2, 0, FY, H / 2, 0, 0, 1],
                                                       "T_base_camera": [0.5, 0.0, 0.45],
                                                       "q_base_camera": [1.0, 0.0, 0.0, 0.0]}))

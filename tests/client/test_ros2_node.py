@@ -27,21 +27,13 @@ from bench.server import CHECK_ENV, ServiceProcess  # noqa: E402
 from client import ros_messages as rm  # noqa: E402
 from client.grasp_client import GraspClient  # noqa: E402
 from client.ros2_node import IdlTypes  # noqa: E402
+from tests.client.conftest import ROS_FX, ROS_FY, ROS_H, ROS_W, box_scene_mm  # noqa: E402
 from tests.tiny_models import build_model  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
-FX, FY, W, H = 474.0, 471.0, 640, 480
+FX, FY, W, H = ROS_FX, ROS_FY, ROS_W, ROS_H
 OPT = "camera_depth_optical_frame"
 T_BASE_CAMERA = [[1, 0, 0, 0.5], [0, -1, 0, 0.0], [0, 0, -1, 0.45], [0, 0, 0, 1]]
-
-
-def box_scene(dx: float, seed: int) -> np.ndarray:
-    depth = np.full((H, W), 0.45, np.float32)
-    u0, v0 = int(W / 2 + dx * FX / 0.45), H // 2
-    bw, bl = int(0.04 * FX / 0.45), int(0.10 * FY / 0.45)
-    depth[v0 - bl // 2:v0 + bl // 2, u0 - bw // 2:u0 + bw // 2] = 0.42
-    depth += np.random.default_rng(seed).normal(0, 0.001, depth.shape).astype(np.float32)
-    return np.rint(depth * 1000).astype(np.uint16)
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +88,7 @@ def test_node_answers_a_ros2_camera_with_the_services_grasps(service, tmp_path):
         send(static_w, "tf2_msgs/msg/TFMessage", {"transforms": [{
             "header": rm.header("base_link", 1), "child_frame_id": OPT,
             "transform": {"translation": {"x": 0.5, "y": 0.0, "z": 0.45}, "rotation": {"x": 1.0, "w": 0.0}}}]})
-        frames = [box_scene(dx, k) for k, dx in enumerate((0.0, 0.03))]
+        frames = [box_scene_mm(dx, k) for k, dx in enumerate((0.0, 0.03))]
         K = [FX, 0, W / 2, 0, FY, H / 2, 0, 0, 1]
         poses, markers = {}, {}
         for k, mm in enumerate(frames):
