@@ -302,8 +302,9 @@ def fit_support(depth_m: np.ndarray, seen: np.ndarray, z_ref: float, cfg: Prepro
     hypotheses = np.vstack([hypotheses, [0.0, 0.0, 1.0 / z_ref]])  # the flat reference competes too
 
     def inliers(coeffs: np.ndarray) -> np.ndarray:
-        return np.abs(1.0 / np.maximum(design @ coeffs.T, 1e-6) - z[:, None] if coeffs.ndim > 1 else
-                      1.0 / np.maximum(design @ coeffs, 1e-6) - z) < cfg.support_band_m
+        """[sample] for one plane's coefficients, [sample, plane] for rows of them."""
+        depth = 1.0 / np.maximum(design @ coeffs.T, 1e-6)
+        return np.abs(depth - (z[:, None] if coeffs.ndim > 1 else z)) < cfg.support_band_m
 
     counts = inliers(hypotheses).sum(axis=0)
     coeffs = hypotheses[int(np.argmax(counts))]
