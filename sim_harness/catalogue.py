@@ -9,7 +9,8 @@ their native size (10 x 13 cm for random_urdfs) most do not fit an 8 cm gripper;
 keeps their native size unless a size range is given (`object_set(path, resize=...)`). The "test" set draws each
 object's size so that it fits the gripper opened to at most MAX_TEST_CHORD_M (8 cm less the 2 cm opening margin,
 less 5 mm) in the poses it rests in; "test_wide" keeps the 4-10 cm of earlier rounds, some of it too wide for any
-grasp.
+grasp. "train_real" is "train" plus the hard composites and superquadrics of `hard_shapes.py` ("hard" alone), for
+the generator's real-camera scenes.
 """
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ import numpy as np
 import pybullet_data
 
 from service.gripper import PANDA
+from sim_harness.hard_shapes import COMPOSITE_COUNTS, SUPERQUADRIC_COUNT, composite_parts, superquadric_mesh
 from sim_harness.hulls import UnusableMesh, simplified_hull
 from sim_harness.physics import Part
 
@@ -29,8 +31,10 @@ DATA = Path(pybullet_data.getDataPath())
 SHAPE_COUNTS = {"box": 40, "cylinder": 30, "lshape": 25, "tshape": 25, "ushape": 20, "plate": 20}
 TOY_URDFS = {"lego": "lego/lego.urdf", "jenga": "jenga/jenga.urdf", "mug": "objects/mug.urdf"}
 TOY_MESHES = {"cube": "toys/cube.obj", "cylinder": "toys/cylinder.obj", "prism": "toys/prism.obj"}
-GROUP_WEIGHTS = {"random_urdfs": 0.45, "shapes": 0.4, "toys": 0.15}  # others: 1
-SET_NAMES = ("train", "test", "test_wide", "adversarial", "random_urdfs_train", "random_urdfs_test", "shapes", "toys")
+# others: 1; the hard groups take about 30 % of the draws of `train_real`
+GROUP_WEIGHTS = {"random_urdfs": 0.45, "shapes": 0.4, "toys": 0.15, "composites": 0.25, "superquadrics": 0.2}
+SET_NAMES = ("train", "train_real", "hard", "test", "test_wide", "adversarial", "random_urdfs_train",
+             "random_urdfs_test", "shapes", "toys")
 ADVERSARIAL_COUNTS = {"dumbbell": 8, "flanged": 8, "mug": 8, "lying_cylinder": 8, "cross": 8, "thin_ring": 8}
 MAX_TEST_CHORD_M = round(PANDA.max_width_m - 0.005, 6)  # the Panda's widest chord, less 5 mm
 
@@ -83,6 +87,13 @@ def seeded_specs(group: str, counts: dict[str, int], make_parts, salt: str = "")
 
 def procedural_shapes() -> list[ObjectSpec]:
     return seeded_specs("shapes", SHAPE_COUNTS, _shape_parts)
+
+
+def hard_shapes() -> list[ObjectSpec]:
+    """Composites and superquadrics (`hard_shapes.py`): training objects only, at their own size."""
+    superquadrics = [ObjectSpec(f"superquadrics/sq_{i}", mesh=superquadric_mesh(f"sq_{i}"), size_range_m=None)
+                     for i in range(SUPERQUADRIC_COUNT)]
+    return seeded_specs("composites", COMPOSITE_COUNTS, composite_parts) + superquadrics
 
 
 def _adversarial_parts(kind: str, rng: np.random.Generator) -> tuple[Part, ...]:
@@ -195,6 +206,10 @@ def object_set(name: str, resize: tuple[float, float] | None = None) -> list[Obj
 def _named_set(name: str) -> list[ObjectSpec]:
     if name == "train":
         return random_urdfs(test=False) + procedural_shapes() + toys()
+    if name == "train_real":
+        return random_urdfs(test=False) + procedural_shapes() + toys() + hard_shapes()
+    if name == "hard":
+        return hard_shapes()
     if name == "test":
         return fitted_to_gripper(random_urdfs(test=True))
     if name in ("test_wide", "random_urdfs_test"):

@@ -8,6 +8,13 @@ scene; the 3D grasps are projected into each view as rectangles, and those hidde
 the frame are dropped. A grasp is tested once whatever the number of views, and no scene is redrawn for having
 few positives (a flat plate has few).
 
+For real cameras (`--layouts`, `--tilt-deg 30`, `--glare`, `--table-textures`, `--objects train_real`) a scene may
+stand at a table's edge with the floor below in view or in an open bin whose walls the labelling gripper can hit
+(a grasp whose fingers land on a wall or a neighbour fails as it would on a robot), views lean up to 30 degrees,
+bright surfaces facing the camera lose depth as a stereo camera's do, and the hard composites and superquadrics
+join the objects. The layout is drawn from (seed, s, 0), apart from the scene's own draws, so a table-only
+dataset is what it was before layouts existed.
+
 Image i is view i % K of scene i // K; scene s is drawn from the seed sequence (seed, s) alone and view k from
 (seed, s, k + 1), so the dataset is the same whatever the worker count, and a rerun regenerates only scenes with
 a missing view, identically. Layout per image n = 100 + i in folder f"{n // 100:02d}": pcd{n}r.png, d.tiff
@@ -41,13 +48,60 @@ from sim_harness.labelling import ExecutionConfig, Labels, label_grasps
 from sim_harness.noise import NoiseConfig, add_depth_noise, noise_curve, plot_noise_curve
 from sim_harness.objects import ObjectLoader, TextureBank
 from sim_harness.physics import Physics
-from sim_harness.scene import Scene, SceneConfig, build_scene
+from sim_harness.scene import PLAIN_TABLE, SIDES, Bin, Layout, Scene, SceneConfig, build_scene, edge_layout
 
-GENERATOR_VERSION = "2.0.0"
+GENERATOR_VERSION = "2.1.0"
+LAYOUTS = ("table", "table_edge", "bin")
 FIRST_IMAGE = 100  # Cornell numbers its images from pcd0100
 SUFFIXES = ("r.png", "d.tiff", "d_clean.tiff", "mask.png", "cpos.txt", "cneg.txt", "meta.json")
 TIFF_FLAGS = [cv2.IMWRITE_TIFF_COMPRESSION, cv2.IMWRITE_TIFF_COMPRESSION_ADOBE_DEFLATE,
               cv2.IMWRITE_TIFF_PREDICTOR, cv2.IMWRITE_TIFF_PREDICTOR_FLOATINGPOINT]
+
+
+@dataclass(frozen=True)
+class LayoutConfig:
+    """What a scene stands in, drawn per scene: a wide table, a table whose edge runs beside the objects with the
+    floor below it in view, or an open bin of drawn size on the table."""
+
+    weights: tuple[tuple[str, float], ...] = (("table", 1.0),)
+    edge_distance_m: tuple[float, float] = (0.04, 0.12)  # the drop point to the table's edge
+    floor_below_m: tuple[float, float] = (0.4, 0.9)
+    bin_inner_half_m: tuple[float, float] = (0.09, 0.17)  # each side's half inside, drawn apart
+    bin_wall_height_m: tuple[float, float] = (0.04, 0.12)
+
+    def draw(self, rng: np.random.Generator, table_half_m: float) -> Layout:
+        names = [n for n, _ in self.weights]
+        weights = np.array([w for _, w in self.weights], float)
+        name = names[int(rng.choice(len(names), p=weights / weights.sum()))]
+        colour = (*(rng.uniform(0.15, 0.85, 3)), 1.0)
+        if name == "table_edge":
+            side = list(SIDES)[int(rng.integers(len(SIDES)))]
+            return edge_layout(side, float(rng.uniform(*self.edge_distance_m)),
+                                     float(rng.uniform(*self.floor_below_m)), table_half_m, colour)
+        if name == "bin":
+            inner = tuple(float(v) for v in rng.uniform(*self.bin_inner_half_m, 2))
+            return Layout(bin=Bin(inner_half_m=inner, wall_height_m=float(rng.uniform(*self.bin_wall_height_m)),
+                                        rgba=colour))
+        return PLAIN_TABLE
+
+
+def parse_layouts(text: str) -> tuple[tuple[str, float], ...]:
+    """`table=0.4,table_edge=0.3,bin=0.3` -> the layouts' weights (a bare name weighs 1)."""
+    weights = []
+    for item in text.split(","):
+        name, _, weight = item.strip().partition("=")
+        if name not in LAYOUTS:
+            raise argparse.ArgumentTypeError(f"layout must be one of {LAYOUTS}, got {name!r}")
+        try:
+            value = float(weight) if weight else 1.0
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"layout weight must be a number, got {weight!r}") from None
+        if value < 0:
+            raise argparse.ArgumentTypeError(f"layout weight must be >= 0, got {value}")
+        weights.append((name, value))
+    if not sum(w for _, w in weights) > 0:
+        raise argparse.ArgumentTypeError("at least one layout needs a weight > 0")
+    return tuple(weights)
 
 
 @dataclass(frozen=True)
@@ -62,6 +116,8 @@ class GeneratorConfig:
     occlusion_m: float = 0.01  # a grasp whose top is this far behind the rendered surface is hidden in a view
     retests: int = 3  # perturbed re-tests of positives and of negatives per scene
     scene: SceneConfig = field(default_factory=SceneConfig)
+    layouts: LayoutConfig = field(default_factory=LayoutConfig)
+    texture_kinds: int = 4
     sampling: SamplingConfig = field(default_factory=lambda: SamplingConfig(antipodal=128, random=32))
     trial: ExecutionConfig = field(default_factory=ExecutionConfig)
     gripper: GripperConfig = field(default_factory=GripperConfig)
@@ -154,7 +210,7 @@ class SceneGenerator:
         self.cfg = cfg
         self.physics = Physics()
         self.loader = ObjectLoader()
-        self.textures = TextureBank()
+        self.textures = TextureBank(kinds=cfg.texture_kinds)
         self.pool = object_set(cfg.objects)
 
     def close(self) -> None:
@@ -192,7 +248,9 @@ class SceneGenerator:
         cfg = self.cfg
         t0 = time.perf_counter()
         rng = np.random.default_rng([seed, scene_index])
-        scene = build_scene(self.physics, self.loader, self.pool, rng, self.textures, cfg.scene)
+        layout = cfg.layouts.draw(np.random.default_rng([seed, scene_index, 0]),
+                                               cfg.scene.table_half_size_m)
+        scene = build_scene(self.physics, self.loader, self.pool, rng, self.textures, cfg.scene, layout)
         t1 = time.perf_counter()
         indices = scene_views(scene_index, cfg.views_per_scene, images)
         views = []
@@ -207,6 +265,7 @@ class SceneGenerator:
         grasps = tested_grasps(labels, label_frame)
         write_json_atomic(scene_path(out, scene_index), {
             "scene": scene_index, "seed": seed, "object_ids": scene.object_ids, "object_set": cfg.objects,
+            "layout": {"kind": layout.kind, **json.loads(json.dumps(asdict(layout)))},
             "label_view": {"intrinsics": asdict(label_frame.intrinsics),
                            "T_base_camera": label_frame.T_base_camera.tolist()},
             "candidates": {k: sum(g.kind == k for g in labels.grasps) for k in ("antipodal", "random")},
@@ -244,6 +303,7 @@ class SceneGenerator:
             "height_m": height,
             "object_ids": scene.object_ids,
             "object_set": self.cfg.objects,
+            "layout": scene.layout.kind,
             "noise": self.cfg.noise.to_dict(),
             "clean_depth": f"{stem.name}d_clean.tiff",
             "seed": seed,
@@ -378,12 +438,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="perturbed re-tests of positives and of negatives per scene, for the quality report (3)")
     parser.add_argument("--tilt-deg", type=float, default=10.0, help="largest camera tilt from vertical (10)")
     parser.add_argument("--samples", type=int, default=4, help="sample PNGs written to OUT/samples (4)")
+    parser.add_argument("--layouts", type=parse_layouts, default=LayoutConfig().weights,
+                        help="what scenes stand in, with weights: table, table_edge (the edge 4-12 cm from the "
+                             "objects, the floor 40-90 cm below in view), bin (an open bin, 18-34 cm inside, walls "
+                             "4-12 cm), e.g. table=0.4,table_edge=0.3,bin=0.3 (default: table)")
+    parser.add_argument("--glare", type=float, default=NoiseConfig().glare_at_ref,
+                        help="glare holes in the depth of bright surfaces facing the camera, seeds per pixel at "
+                             "50 cm (e.g. 0.002; default 0: none)")
+    parser.add_argument("--table-textures", type=float, default=SceneConfig().table_texture_probability,
+                        help="share of tables drawn textured (default 0.3)")
+    parser.add_argument("--texture-kinds", type=int, choices=range(1, 7), default=4, metavar="1-6",
+                        help="texture patterns: stripes, checkers, blotches, speckle, then wood grain, tiles "
+                             "(default 4)")
 
 
 def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
     return GeneratorConfig(
         objects=args.objects, views_per_scene=args.views, heights_m=tuple(args.heights), tilt_max_deg=args.tilt_deg,
-        retests=args.retests, scene=SceneConfig(objects_per_scene=tuple(args.clutter)),
+        retests=args.retests,
+        scene=SceneConfig(objects_per_scene=tuple(args.clutter), table_texture_probability=args.table_textures),
+        layouts=LayoutConfig(weights=tuple(args.layouts)), texture_kinds=args.texture_kinds,
+        noise=NoiseConfig(glare_at_ref=args.glare),
         sampling=SamplingConfig(antipodal=args.antipodal, random=args.random),
     )
 

@@ -16,8 +16,9 @@ is where the simulated data gets that property. Applied to a clean metric depth 
 4. Missing pixels (0): projector shadows beside depth discontinuities (a pixel is dropped when a nearer
    pixel to its right covers it from a projector 5 cm to the side), random loss along discontinuities,
    steep surfaces (theta beyond 70 deg) and dark surfaces (low IR return), blob-shaped random dropouts,
-   and readings outside 0.2-1.5 m. Every random term is scaled by (z / z_ref)^2, so sparsity grows
-   with height as it did on the paper's SR300.
+   glare (when `glare_at_ref` > 0: holes seeded on bright surfaces facing the camera, where a shiny
+   object saturates a stereo camera's IR image), and readings outside 0.2-1.5 m. Every random term is
+   scaled by (z / z_ref)^2, so sparsity grows with height as it did on the paper's SR300.
 
 It works on arrays only; it does not render and does not know about datasets.
 """
@@ -47,6 +48,10 @@ class NoiseConfig:
     dark_drop_at_ref: float = 0.5
     dropout_at_ref: float = 0.0015
     dropout_blob_px: int = 7
+    glare_at_ref: float = 0.0  # seeds of glare holes per bright pixel facing the camera (0: none)
+    glare_blob_px: int = 15
+    glare_luminance: float = 0.8
+    glare_angle_deg: float = 25.0
     height_exponent: float = 2.0
     min_range_m: float = 0.2
     max_range_m: float = 1.5
@@ -117,6 +122,11 @@ def add_depth_noise(depth_m: np.ndarray, rgb: np.ndarray | None, intr: Pinhole, 
         luminance = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
         darkness = np.clip(1.0 - luminance / cfg.dark_luminance, 0.0, 1.0)
         missing |= rng.random((h, w)) < darkness * cfg.dark_drop_at_ref * height_factor
+        if cfg.glare_at_ref > 0:
+            facing = (luminance > cfg.glare_luminance) & (theta < np.deg2rad(cfg.glare_angle_deg))
+            glare = (facing & (rng.random((h, w)) < cfg.glare_at_ref * height_factor)).astype(np.uint8)
+            spot = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cfg.glare_blob_px, cfg.glare_blob_px))
+            missing |= cv2.dilate(glare, spot).astype(bool) & (luminance > cfg.glare_luminance * 0.8)
     seeds = (rng.random((h, w)) < cfg.dropout_at_ref * height_factor).astype(np.uint8)
     blob = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (cfg.dropout_blob_px, cfg.dropout_blob_px))
     missing |= cv2.dilate(seeds, blob).astype(bool)

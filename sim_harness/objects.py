@@ -33,7 +33,7 @@ class LoadedObject:
 
 
 def _texture_image(kind: int, rng: np.random.Generator) -> np.ndarray:
-    """Stripes, checkers, blotches or speckle in two random colours, 64 x 64 RGB."""
+    """Stripes, checkers, blotches, speckle, wood grain or tiles in two random colours, 64 x 64 RGB."""
     a, b = (np.array(colorsys.hsv_to_rgb(rng.random(), rng.uniform(0.3, 1), rng.uniform(0.3, 1))) * 255
             for _ in range(2))
     u, v = np.meshgrid(np.arange(64), np.arange(64))
@@ -44,8 +44,13 @@ def _texture_image(kind: int, rng: np.random.Generator) -> np.ndarray:
         sel = ((u // period) + (v // period)) % 2 == 0
     elif kind == 2:
         sel = cv2.GaussianBlur(rng.random((64, 64)), (0, 0), 4) > 0.5
-    else:
+    elif kind == 3:
         sel = rng.random((64, 64)) > 0.5
+    elif kind == 4:  # wood grain: wavy bands along v
+        warp = cv2.GaussianBlur(rng.normal(0.0, 1.0, (64, 64)), (0, 0), 6) * 40.0
+        sel = np.sin((u + warp) * 2 * np.pi / period) > 0.3
+    else:  # tiles: a grout grid
+        sel = (u % (2 * period) < 2) | (v % (2 * period) < 2)
     return np.where(sel[..., None], a, b).astype(np.uint8)
 
 
@@ -55,6 +60,7 @@ class TextureBank:
 
     count: int = 16
     seed: int = 0
+    kinds: int = 4  # the first `kinds` patterns of `_texture_image` (6: wood grain and tiles too)
     _dir: tempfile.TemporaryDirectory = field(default_factory=tempfile.TemporaryDirectory, repr=False)
 
     def __post_init__(self) -> None:
@@ -62,7 +68,7 @@ class TextureBank:
         self.paths = []
         for i in range(self.count):
             path = str(Path(self._dir.name) / f"texture_{i}.png")
-            cv2.imwrite(path, cv2.cvtColor(_texture_image(i % 4, rng), cv2.COLOR_RGB2BGR))
+            cv2.imwrite(path, cv2.cvtColor(_texture_image(i % self.kinds, rng), cv2.COLOR_RGB2BGR))
             self.paths.append(path)
 
     def load(self, physics: Physics) -> list[int]:

@@ -31,7 +31,8 @@ class SceneConfig:
     settle_max_s: float = 2.0
     settle_speed_mps: float = 0.002
     keep_radius_m: float = 0.15  # objects that roll further are removed
-    texture_probability: float = 0.3
+    texture_probability: float = 0.3  # of each object
+    table_texture_probability: float = 0.3
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,7 @@ class Bin:
     wall_height_m: float = 0.08  # from the table
     wall_m: float = 0.01
     floor_m: float = 0.003  # a plastic bin's floor: the objects stand this far above the table
+    rgba: tuple[float, float, float, float] = (0.25, 0.45, 0.7, 1.0)
 
 
 @dataclass(frozen=True)
@@ -53,6 +55,12 @@ class Layout:
     table_centre_m: tuple[float, float] = (0.0, 0.0)
     floor_below_m: float | None = None  # a floor plane this far below the table top
     bin: Bin | None = None
+    floor_rgba: tuple[float, float, float, float] = (0.45, 0.42, 0.38, 1.0)
+
+    @property
+    def kind(self) -> str:
+        """`table`, `table_edge` (a floor below in view) or `bin`."""
+        return "bin" if self.bin is not None else "table_edge" if self.floor_below_m is not None else "table"
 
     @property
     def support_z_m(self) -> float:
@@ -70,6 +78,16 @@ class Layout:
 
 
 PLAIN_TABLE = Layout()
+SIDES = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}
+
+
+def edge_layout(side: str, distance_m: float, floor_below_m: float, table_half_m: float,
+                floor_rgba: tuple[float, float, float, float] = Layout.floor_rgba) -> Layout:
+    """The table moved so that its edge runs `distance_m` from the drop point on `side` (a key of SIDES), with the
+    floor `floor_below_m` below it."""
+    dx, dy = SIDES[side]
+    offset = table_half_m - distance_m
+    return Layout(table_centre_m=(-offset * dx, -offset * dy), floor_below_m=floor_below_m, floor_rgba=floor_rgba)
 
 
 @dataclass
@@ -98,7 +116,7 @@ def _table(physics: Physics, cfg: SceneConfig, rng: np.random.Generator, texture
     rgba = (*colorsys.hsv_to_rgb(rng.random(), rng.uniform(0.0, 0.4), rng.uniform(0.35, 0.95)), 1.0)
     table = physics.create_body([Part("box", half_extents=(h, h, 0.02))], 0.0,
                                 Pose((centre_m[0], centre_m[1], -0.02)), rgba)
-    if textures and rng.random() < cfg.texture_probability:
+    if textures and rng.random() < cfg.table_texture_probability:
         physics.set_colour(table, (1.0, 1.0, 1.0, 1.0), texture=textures[int(rng.integers(len(textures)))])
     physics.set_dynamics(table, lateralFriction=0.8)
     return table
@@ -118,15 +136,15 @@ def open_box_parts(inner_half_m: tuple[float, float], height_m: float, wall_m: f
 
 
 def _surroundings(physics: Physics, layout: Layout) -> None:
-    """The layout's floor and bin (static, in fixed colours: they draw nothing from the scene's generator)."""
+    """The layout's floor and bin (static, in the layout's colours: they draw nothing from the scene's generator)."""
     if layout.floor_below_m is not None:
         floor = physics.create_body([Part("box", half_extents=(3.0, 3.0, 0.01))], 0.0,
-                                    Pose((0.0, 0.0, -layout.floor_below_m - 0.01)), (0.45, 0.42, 0.38, 1.0))
+                                    Pose((0.0, 0.0, -layout.floor_below_m - 0.01)), layout.floor_rgba)
         physics.set_dynamics(floor, lateralFriction=0.8)
     if layout.bin is not None:
         b = layout.bin
         box = physics.create_body(open_box_parts(b.inner_half_m, b.wall_height_m, b.wall_m, b.floor_m), 0.0,
-                                  Pose((0.0, 0.0, 0.0)), (0.25, 0.45, 0.7, 1.0))
+                                  Pose((0.0, 0.0, 0.0)), b.rgba)
         physics.set_dynamics(box, lateralFriction=0.8)
 
 

@@ -22,10 +22,9 @@ import numpy as np
 from service.gripper import PANDA
 from sim_harness.camera import look_at_pose
 from sim_harness.robot import Robot, Workspace
-from sim_harness.scene import PLAIN_TABLE, Bin, Layout, SceneConfig
+from sim_harness.scene import PLAIN_TABLE, SIDES, Bin, Layout, SceneConfig, edge_layout
 
 SCENES = ("table", "table_edge", "bin", "tilted")
-SIDES = {"+x": (1.0, 0.0), "-x": (-1.0, 0.0), "+y": (0.0, 1.0), "-y": (0.0, -1.0)}
 
 
 @dataclass(frozen=True)
@@ -106,8 +105,5 @@ def draw_trial_scene(name: str, seed: list[int], cfg: TrialSceneConfig = TrialSc
     if name == "tilted":
         return TrialScene(name, tilt_towards=side, cfg=cfg)
     distance = float(rng.uniform(*cfg.edge_distance_m))
-    dx, dy = SIDES[side]
-    centre = (-(cfg.table_half_m - distance) * dx, -(cfg.table_half_m - distance) * dy)
-    return TrialScene(name, Layout(table_centre_m=(float(centre[0]), float(centre[1])),
-                                   floor_below_m=cfg.floor_below_m),
+    return TrialScene(name, edge_layout(side, distance, cfg.floor_below_m, cfg.table_half_m),
                       edge_side=side, edge_distance_m=distance, cfg=cfg)
