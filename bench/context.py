@@ -12,10 +12,12 @@ from functools import cached_property
 from pathlib import Path
 
 import numpy as np
+import onnxruntime as ort
 
 from bench.frames import BenchFrame, load_frames
 from bench.model_source import ModelFiles, resolve_model, resolve_variant
 from service.preprocess import choose_crop, preprocess
+from service.registry import takes_any_size
 from service.settings import Settings
 
 
@@ -56,12 +58,15 @@ class BenchContext:
         return self.inputs_for(self.model)
 
     def inputs_for(self, model: ModelFiles) -> list[np.ndarray]:
-        """[1, C, S, S] inputs of the frames for any model, made by the serving preprocessing."""
+        """[1, C, H, W] inputs of the frames for any model as the service feeds them by default: the whole frame at
+        the trained scale where the network takes any size, else the input_size square (so raw rungs time the
+        network on what a request makes it run)."""
         m = model.manifest
+        whole = takes_any_size(ort.InferenceSession(str(model.onnx_path), providers=["CPUExecutionProvider"]))
         out = []
         for f in self.frames:
             focal = (f.intrinsics["fx"] + f.intrinsics["fy"]) / 2
-            crop = choose_crop(f.depth_m, m.preprocess, focal)
+            crop = choose_crop(f.depth_m, m.preprocess, focal, whole=whole)
             out.append(preprocess(f.depth_m, f.rgb, m.mode, m.preprocess, crop)[None])
         return out
 

@@ -76,9 +76,10 @@ def session_p50(model: ModelFiles, x: np.ndarray, threads: int, runs: int) -> di
 
 
 def run(ctx: BenchContext) -> dict:
-    macs = model_macs(ctx.model)
-    flops = 2 * macs
     x = ctx.inputs[0]
+    side = ctx.model.manifest.input_size  # a convolutional network's work grows with the pixels it is shown
+    macs = round(model_macs(ctx.model) * x.shape[2] * x.shape[3] / side**2)
+    flops = 2 * macs
     runs = max(10, int(ctx.seconds * 8))
     n = getattr(ctx.args, "matmul_n", MATMUL_N)
     with PressureWindow() as pressure:
@@ -90,7 +91,8 @@ def run(ctx: BenchContext) -> dict:
             rows.append({"variant": label, "p50_ms": lat["p50_ms"], "achieved_gflops": round(achieved, 1),
                          "fraction_of_matmul": round(achieved / limit, 3), "latency": lat})
         limit_again = measured_limit(ctx.threads, n)
-    print(f"model: {macs / 1e9:.2f} GMAC = {flops / 1e9:.2f} GFLOP per frame; float32 matmul limit "
+    print(f"model: {macs / 1e9:.2f} GMAC = {flops / 1e9:.2f} GFLOP per {x.shape[3]}x{x.shape[2]} input; "
+          f"float32 matmul limit "
           f"{limit:.0f} / {limit_again:.0f} GFLOP/s (before / after, n={n}, {ctx.threads} threads)")
     print(table(rows, ["variant", "p50_ms", "achieved_gflops", "fraction_of_matmul"]))
     result = {**ctx.common(), "macs_per_frame": macs, "flops_per_frame": flops,

@@ -84,6 +84,12 @@ def describe_rank(manifest: Manifest) -> str:
     return f"{loop}, {offline}"
 
 
+def takes_any_size(session: ort.InferenceSession) -> bool:
+    """Whether a session's input has a free height or width: the service then feeds it the whole frame."""
+    shape = session.get_inputs()[0].shape
+    return len(shape) == 4 and not all(isinstance(d, int) for d in shape[2:])
+
+
 @dataclass
 class LoadedModel:
     manifest: Manifest
@@ -116,8 +122,7 @@ class LoadedModel:
     def any_size(self) -> bool:
         """Whether the network takes inputs of any height and width (`model_export.graph.any_input_size`), so the
         service shows it the whole frame at the trained scale instead of one input_size square."""
-        shape = self.session.get_inputs()[0].shape
-        return len(shape) == 4 and not all(isinstance(d, int) for d in shape[2:])
+        return takes_any_size(self.session)
 
     @property
     def provider(self) -> str:
