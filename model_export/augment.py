@@ -49,7 +49,7 @@ def affine_about(centre: tuple[float, float], angle: float, zoom: float, shift: 
 
 
 def random_affine(rng: np.random.Generator, cfg: AugmentConfig, crop: Crop) -> np.ndarray:
-    centre = (crop.x0 + (crop.size - 1) / 2, crop.y0 + (crop.size - 1) / 2)
+    centre = (crop.x0 + (crop.width - 1) / 2, crop.y0 + (crop.height - 1) / 2)
     angle = math.radians(rng.uniform(-cfg.max_rotation_deg, cfg.max_rotation_deg))
     zoom = rng.uniform(cfg.min_zoom, cfg.max_zoom)
     du, dv = rng.uniform(-cfg.max_shift_fraction, cfg.max_shift_fraction, size=2) * crop.size

@@ -115,16 +115,17 @@ def model_input(frame: Frame, model: LoadedModel) -> tuple[np.ndarray, View]:
     except NoValidDepth as exc:
         raise invalid(str(exc), "depth", "no_valid_depth") from exc
     if frame.T_base_camera is not None and view.support.found:
-        centre = (crop.out_size - 1) / 2
-        u, v = crop.model_to_frame(centre, centre)
-        support_camera = frame.camera.deproject(u, v, view.support.depth_at(centre, centre))
+        cu, cv = (crop.out_width - 1) / 2, (crop.out_height - 1) / 2
+        u, v = crop.model_to_frame(cu, cv)
+        support_camera = frame.camera.deproject(u, v, view.support.depth_at(cu, cv))
         check_support_height(frame.T_base_camera, support_camera, frame.request.depth_scale,
                              frame.request.depth_scale_field)
     return x, view
 
 
 def to_frame_pixels(g: PixelGrasp, crop: Crop) -> PixelGrasp:
-    """Map-pixel grasp -> frame pixels; the crop is square, so the angle is unchanged and widths scale."""
+    """Map-pixel grasp -> frame pixels; the crop has one scale on both axes, so the angle is unchanged and widths
+    scale."""
     u, v = crop.model_to_frame(g.u, g.v)
     return replace(g, u=u, v=v, width_px=g.width_px / crop.scale)
 
@@ -189,13 +190,20 @@ def grasp_json(g: PixelGrasp, frame: Frame, window_px: int, gripper: Gripper) ->
     }
 
 
+def crop_json(crop: Crop) -> dict:
+    """The response's crop: size and out_size are the longer side's (a square crop's side), so a client that maps
+    model pixels by size / out_size keeps the right scale; width and height say what a rectangle covers."""
+    return {"x0": crop.x0, "y0": crop.y0, "size": crop.size, "out_size": crop.out_size, "width": crop.width,
+            "height": crop.height, "out_width": crop.out_width, "out_height": crop.out_height}
+
+
 def encode_maps(outputs: dict[str, np.ndarray], model: LoadedModel, crop: Crop, fmt: str) -> dict:
     q, angle, width_px = smooth_maps(
         outputs["q"][0, 0], outputs["cos2"][0, 0], outputs["sin2"][0, 0], outputs["width"][0, 0],
         model.manifest.postprocess, model.manifest.preprocess.model_px_per_m,
     )
     ranges = {"q": (q, 0.0, 1.0), "angle": (angle, -np.pi / 2, np.pi / 2), "width_px": (width_px, 0.0, None)}
-    maps: dict = {"format": fmt, "crop": {"x0": crop.x0, "y0": crop.y0, "size": crop.size, "out_size": crop.out_size}}
+    maps: dict = {"format": fmt, "crop": crop_json(crop)}
     for name, (values, low, high) in ranges.items():
         if fmt == "npy":
             buf = io.BytesIO()

@@ -4,8 +4,9 @@ One implementation on purpose: GG-CNN-style code bases drifted because training 
 differently. Everything here works on decoded numpy arrays (metric depth, R,G,B uint8) and never looks at labels:
 the crop comes from the image shape or the request's roi alone.
 
-Order: choose a square crop -> resample depth (valid-weighted bilinear average, so holes do not bleed in) and RGB to
-`input_size` -> inpaint remaining holes (OpenCV) -> depth channel -> RGB / 255 -> stack channels by mode.
+Order: choose a crop (a square, or the whole view's rectangle) -> resample depth (valid-weighted bilinear average,
+so holes do not bleed in) and RGB to the model's pixels -> inpaint remaining holes (OpenCV) -> depth channel ->
+RGB / 255 -> stack channels by mode.
 
 Two views of the frame, named by `PreprocessConfig.kind` in the manifest:
 - `paper`: a fixed share of the image, depth min-max normalised to [0, 1] (the paper's Eq. 1). Scale-blind: a small
@@ -78,10 +79,13 @@ class PreprocessConfig:
 
 @dataclass(frozen=True)
 class Crop:
-    """A square region of the frame (x0, y0, size in frame pixels) resampled to out_size x out_size.
+    """A region of the frame from (x0, y0) resampled at one scale, `out_size / size` model pixels per frame pixel,
+    to `out_shape` (rows, cols) model pixels: out_size x out_size when None (a square of `size` frame pixels).
 
-    Pixel centres map as OpenCV's resize maps them: model = (frame - x0 + 0.5) * scale - 0.5. A metric crop may
-    reach beyond the frame (x0 < 0, ...); it carries the reference depth `z_ref` its relief is measured from.
+    `size` and `out_size` are the longer side's, so a rectangle (the whole view) keeps the square's scale on both
+    axes: its shorter side covers `height` or `width` frame pixels, rounded up. Pixel centres map as OpenCV's resize
+    maps them: model = (frame - x0 + 0.5) * scale - 0.5. A metric crop may reach beyond the frame (x0 < 0, ...); it
+    carries the reference depth `z_ref` its relief is measured from.
     """
 
     x0: int
@@ -89,11 +93,35 @@ class Crop:
     size: int
     out_size: int = 304
     z_ref: float | None = None
+    out_shape: tuple[int, int] | None = None
+
+    def __post_init__(self) -> None:
+        if self.out_shape is not None and max(self.out_shape) != self.out_size:
+            raise ValueError(f"out_shape {self.out_shape} must have out_size {self.out_size} as its longer side")
 
     @property
     def scale(self) -> float:
         """Model pixels per frame pixel."""
         return self.out_size / self.size
+
+    @property
+    def out_height(self) -> int:
+        return self.out_size if self.out_shape is None else self.out_shape[0]
+
+    @property
+    def out_width(self) -> int:
+        return self.out_size if self.out_shape is None else self.out_shape[1]
+
+    @property
+    def height(self) -> int:
+        """Frame rows the crop covers: out_height at the crop's scale, rounded up (exact integers: a square's is
+        `size`)."""
+        return -(-self.out_height * self.size // self.out_size)
+
+    @property
+    def width(self) -> int:
+        """Frame columns the crop covers (as `height`)."""
+        return -(-self.out_width * self.size // self.out_size)
 
     def frame_to_model(self, u: float, v: float) -> tuple[float, float]:
         s = self.scale
@@ -106,14 +134,14 @@ class Crop:
 
 def choose_crop(depth_m: np.ndarray, cfg: PreprocessConfig, focal_px: float,
                 roi: tuple[int, int, int, int] | None = None, whole: bool = False) -> Crop:
-    """The square fed to the model: centred on the frame by default, or on the request's roi [x, y, w, h].
+    """The crop fed to the model: centred on the frame by default, or on the request's roi [x, y, w, h].
 
     A roi must lie inside the frame (ValueError otherwise). Paper view: a non-square roi becomes the square of its
     longer side, shifted to stay inside the frame (a non-uniform resize would distort grasp angles). Metric view:
     the side is metric (`field_of_view_m` at z_ref) unless the roi asks for more; NoValidDepth when no reading near
     the centre gives z_ref, or when the scene is so far that the crop would be a few pixels. With `whole` (a network
     that takes any input size) the metric view keeps its scale and grows instead: it covers the whole frame, or the
-    roi (never less than one metric square), in `out_size` model pixels, a multiple of SIZE_STEP_PX.
+    roi (never less than one metric square across or down), as a rectangle (`whole_crop`).
     """
     height, width = depth_m.shape[:2]
     short = min(height, width)
@@ -127,10 +155,8 @@ def choose_crop(depth_m: np.ndarray, cfg: PreprocessConfig, focal_px: float,
         z_scale = scale_depth(depth_m, centre, cfg.field_of_view_m * focal_px / z_ref, z_ref, cfg)
         side = int(round(cfg.field_of_view_m * focal_px / z_scale))
         if whole and side >= MIN_CROP_PX:
-            wanted = max(width, height) if roi is None else max(w, h, side)
-            out = int(np.ceil(wanted * cfg.input_size / side / SIZE_STEP_PX)) * SIZE_STEP_PX
-            size = int(round(out * side / cfg.input_size))
-            return Crop(int(round(centre[0] - size / 2)), int(round(centre[1] - size / 2)), size, out, z_ref)
+            extent = (width, height) if roi is None else (max(w, side), max(h, side))
+            return whole_crop(centre, extent, side, z_ref, cfg)
         if roi is not None:
             side = max(side, w, h)
         if side < MIN_CROP_PX:
@@ -143,6 +169,26 @@ def choose_crop(depth_m: np.ndarray, cfg: PreprocessConfig, focal_px: float,
     x0 = min(max(0, x + w // 2 - side // 2), width - side)
     y0 = min(max(0, y + h // 2 - side // 2), height - side)
     return Crop(x0, y0, side, cfg.input_size)
+
+
+def _step_up(px: float) -> int:
+    """`px` rounded up to a multiple of SIZE_STEP_PX."""
+    return int(np.ceil(px / SIZE_STEP_PX)) * SIZE_STEP_PX
+
+
+def whole_crop(centre: tuple[float, float], extent: tuple[int, int], side: int, z_ref: float,
+               cfg: PreprocessConfig) -> Crop:
+    """The rectangle of `extent` (frame width, height) about `centre` at the metric scale (`side` frame pixels to
+    input_size model pixels), each side a multiple of SIZE_STEP_PX: a square of the longer side would spend a
+    quarter of a 4:3 frame's work on padding. The longer side sets the scale as a square would; the shorter one
+    follows at that scale, so the resize stays uniform and grasp angles undistorted."""
+    longer = max(extent)
+    out_size = _step_up(longer * cfg.input_size / side)
+    size = int(round(out_size * side / cfg.input_size))
+    out_width, out_height = (out_size if e == longer else _step_up(e * out_size / size) for e in extent)
+    x0 = int(round(centre[0] - out_width * size / out_size / 2))
+    y0 = int(round(centre[1] - out_height * size / out_size / 2))
+    return Crop(x0, y0, size, out_size, z_ref, (out_height, out_width))
 
 
 def _window_percentile(depth_m: np.ndarray, centre: tuple[float, float], side: float,
@@ -171,18 +217,18 @@ def reference_depth(depth_m: np.ndarray, centre: tuple[float, float], cfg: Prepr
 def cut(image: np.ndarray, crop: Crop, fill: float = 0) -> np.ndarray:
     """The crop's pixels of an H x W (x C) image; where the crop leaves the frame, `fill`."""
     height, width = image.shape[:2]
-    x0, y0, side = crop.x0, crop.y0, crop.size
-    if x0 >= 0 and y0 >= 0 and x0 + side <= width and y0 + side <= height:
-        return image[y0 : y0 + side, x0 : x0 + side]
-    out = np.full((side, side, *image.shape[2:]), fill, image.dtype)
-    xa, ya, xb, yb = max(x0, 0), max(y0, 0), min(x0 + side, width), min(y0 + side, height)
+    x0, y0, x1, y1 = crop.x0, crop.y0, crop.x0 + crop.width, crop.y0 + crop.height
+    if x0 >= 0 and y0 >= 0 and x1 <= width and y1 <= height:
+        return image[y0:y1, x0:x1]
+    out = np.full((crop.height, crop.width, *image.shape[2:]), fill, image.dtype)
+    xa, ya, xb, yb = max(x0, 0), max(y0, 0), min(x1, width), min(y1, height)
     if xa < xb and ya < yb:
         out[ya - y0 : yb - y0, xa - x0 : xb - x0] = image[ya:yb, xa:xb]
     return out
 
 
 def crop_resize(image: np.ndarray, crop: Crop, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
-    """Cut the crop out of an H x W (x C) image and resize it to out_size x out_size.
+    """Cut the crop out of an H x W (x C) image and resize it to out_height x out_width.
 
     Bilinear by default: several times cheaper than INTER_AREA at the 480 -> 304 ratio, and it is what training
     saw too, so the choice cannot make serving drift from training.
@@ -190,7 +236,18 @@ def crop_resize(image: np.ndarray, crop: Crop, interpolation: int = cv2.INTER_LI
     patch = cut(image, crop)
     if crop.size == crop.out_size:
         return np.ascontiguousarray(patch)
-    return cv2.resize(patch, (crop.out_size, crop.out_size), interpolation=interpolation)
+    return rescale(patch, crop, interpolation)
+
+
+def rescale(patch: np.ndarray, crop: Crop, interpolation: int) -> np.ndarray:
+    """The crop's cut patch at its one scale on both axes, out_height x out_width model pixels.
+
+    Resized by the scale itself, not to the input's shape: OpenCV would then scale each axis by its own ratio, and
+    a rectangle's shorter side (whole frame pixels, rounded up) has not quite the longer side's. The row or column
+    of model pixels that the rounding adds is cut off instead.
+    """
+    out = cv2.resize(patch, None, fx=crop.scale, fy=crop.scale, interpolation=interpolation)
+    return np.ascontiguousarray(out[: crop.out_height, : crop.out_width])
 
 
 def valid_depth_mask(depth_m: np.ndarray) -> np.ndarray:
@@ -221,15 +278,14 @@ def resample_depth(depth_m: np.ndarray, crop: Crop) -> np.ndarray:
     `depth_view` gives it the support's depth after the fit.
     """
     patch = cut(np.asarray(depth_m, dtype=np.float32), crop, 0.0)
-    size = (crop.out_size, crop.out_size)
     valid = valid_depth_mask(patch)
     if valid.all():
-        return patch.copy() if crop.size == crop.out_size else cv2.resize(patch, size, interpolation=cv2.INTER_LINEAR)
+        return patch.copy() if crop.size == crop.out_size else rescale(patch, crop, cv2.INTER_LINEAR)
     weight = valid.astype(np.float32)
     summed = np.where(valid, patch, np.float32(0.0))
     if crop.size != crop.out_size:
-        weight = cv2.resize(weight, size, interpolation=cv2.INTER_LINEAR)
-        summed = cv2.resize(summed, size, interpolation=cv2.INTER_LINEAR)
+        weight = rescale(weight, crop, cv2.INTER_LINEAR)
+        summed = rescale(summed, crop, cv2.INTER_LINEAR)
     out = np.zeros_like(summed)
     ok = weight > 0.5
     out[ok] = summed[ok] / weight[ok]
@@ -352,10 +408,11 @@ class View:
 
 def pad_mask(crop: Crop, frame_shape: tuple[int, ...]) -> np.ndarray:
     """Model pixels whose centre falls outside the frame (the crop's padding)."""
-    index = (np.arange(crop.out_size) + 0.5) / crop.scale - 0.5
+    u = (np.arange(crop.out_width) + 0.5) / crop.scale - 0.5 + crop.x0
+    v = (np.arange(crop.out_height) + 0.5) / crop.scale - 0.5 + crop.y0
     rows, cols = frame_shape[:2]
-    outside_u = (index + crop.x0 < -0.5) | (index + crop.x0 > cols - 0.5)
-    outside_v = (index + crop.y0 < -0.5) | (index + crop.y0 > rows - 0.5)
+    outside_u = (u < -0.5) | (u > cols - 0.5)
+    outside_v = (v < -0.5) | (v > rows - 0.5)
     return outside_v[:, None] | outside_u[None, :]
 
 
@@ -383,7 +440,7 @@ def depth_view(depth_m: np.ndarray, crop: Crop, cfg: PreprocessConfig) -> tuple[
 
 
 def input_relief_m(x: np.ndarray, cfg: PreprocessConfig) -> np.ndarray | None:
-    """The height above the support plane, in metres, that a metric input [C, S, S] holds in its depth channel (the
+    """The height above the support plane, in metres, that a metric input [C, H, W] holds in its depth channel (the
     last); None for paper inputs, whose depth is min-max normalised. Heights beyond +-relief_scale_m read as clipped.
     Evaluation measures chords in it; serving measures them in the unclipped `View.height_m`."""
     return x[-1] * np.float32(cfg.relief_scale_m) if cfg.kind == "metric" else None
@@ -392,7 +449,8 @@ def input_relief_m(x: np.ndarray, cfg: PreprocessConfig) -> np.ndarray | None:
 def preprocess_view(
     depth_m: np.ndarray, rgb: np.ndarray | None, mode: str, cfg: PreprocessConfig, crop: Crop
 ) -> tuple[np.ndarray, View]:
-    """Frame -> network input [C, input_size, input_size] float32, channels as the mode names them, and its View.
+    """Frame -> network input [C, out_height, out_width] float32 (input_size square unless the crop is a whole
+    view), channels as the mode names them, and its View.
 
     RGB in [0, 1]; depth in [0, 1] (paper) or relief in [-1, 1] (metric). `crop` comes from `choose_crop`.
     """
@@ -406,7 +464,7 @@ def preprocess_view(
     colour = crop_resize(rgb, crop)  # resized while still uint8: a third of the bytes to move
     if mode == "grey_depth":
         colour = cv2.cvtColor(colour, cv2.COLOR_RGB2GRAY)[..., np.newaxis]
-    out = np.empty((colour.shape[2] + 1, crop.out_size, crop.out_size), np.float32)
+    out = np.empty((colour.shape[2] + 1, crop.out_height, crop.out_width), np.float32)
     np.multiply(colour.transpose(2, 0, 1), np.float32(1.0 / cfg.rgb_scale), out=out[:-1], casting="unsafe")
     out[-1] = depth
     return out, view

@@ -243,10 +243,17 @@ class EncodedMap(BaseModel):
 
 
 class CropOut(BaseModel):
+    """The frame region the maps cover. size / out_size is the one scale (frame pixels along the longer side, and
+    model pixels); a whole view is a rectangle of width x height frame pixels, out_width x out_height model pixels."""
+
     x0: int
     y0: int
-    size: int
-    out_size: int
+    size: int = Field(description="frame pixels along the crop's longer side (a square crop's side)")
+    out_size: int = Field(description="model pixels along the maps' longer side")
+    width: int = Field(description="frame columns the crop covers (rounded up; may reach beyond the frame)")
+    height: int = Field(description="frame rows the crop covers (rounded up; may reach beyond the frame)")
+    out_width: int = Field(description="columns of the maps")
+    out_height: int = Field(description="rows of the maps")
 
 
 class MapsOut(BaseModel):

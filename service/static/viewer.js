@@ -241,12 +241,13 @@ function inferno(t) {
 // plenty for a picture. Colour and opacity grow with Q, so the frame shows through where there is no grasp.
 async function drawQ(maps) {
   const image = await loadImage("data:image/png;base64," + maps.q.data);
-  const {x0, y0, size, out_size: n} = maps.crop;
+  const {x0, y0, size, out_size, out_width: cols, out_height: rows} = maps.crop;
   const scratch = document.createElement("canvas");
-  scratch.width = scratch.height = n;
+  scratch.width = cols;
+  scratch.height = rows;
   const context = scratch.getContext("2d", {willReadFrequently: true});
   context.drawImage(image, 0, 0);
-  const pixels = context.getImageData(0, 0, n, n);
+  const pixels = context.getImageData(0, 0, cols, rows);
   for (let i = 0; i < pixels.data.length; i += 4) {
     const q = maps.q.offset + pixels.data[i] * 257 * maps.q.scale;
     pixels.data.set([...inferno(q), 230 * Math.sqrt(Math.min(Math.max(q, 0), 1))], i);
@@ -256,10 +257,11 @@ async function drawQ(maps) {
   heat.width = $("overlay").naturalWidth;
   heat.height = $("overlay").naturalHeight;
   const out = heat.getContext("2d");
-  out.drawImage(scratch, x0, y0, size, size);
+  const [width, height] = [cols * size / out_size, rows * size / out_size];  // one scale on both axes
+  out.drawImage(scratch, x0, y0, width, height);
   out.strokeStyle = "#fff";
   out.setLineDash([6, 4]);
-  out.strokeRect(x0 + 0.5, y0 + 0.5, size - 1, size - 1);
+  out.strokeRect(x0 + 0.5, y0 + 0.5, width - 1, height - 1);
 }
 
 function cell(row, text, field) {

@@ -6,6 +6,7 @@ on the floor, the bare table or a cut edge before the support fit and the validi
 from __future__ import annotations
 
 import base64
+import io
 
 import cv2
 import numpy as np
@@ -14,7 +15,7 @@ from fastapi.testclient import TestClient
 
 from service.app import create_app
 from service.settings import DEFAULT_MODEL_DIR, Settings
-from tests.real_scenes import INTRINSICS, Box, Scene, camera_pose, render_depth
+from tests.real_scenes import CX, CY, FX, FY, HEIGHT, INTRINSICS, WIDTH, Box, Scene, camera_pose, render_depth
 
 TARGET = (0.5, 0.0, 0.0)
 TOP = camera_pose(TARGET, 0.45)
@@ -27,14 +28,18 @@ def client():
         yield c
 
 
-def ask(client, depth: np.ndarray, T: np.ndarray, scale: float = 0.001, **options) -> list[dict]:
+def answer(client, depth: np.ndarray, T: np.ndarray, scale: float = 0.001, **options) -> dict:
     png = cv2.imencode(".png", np.clip(np.round(depth / scale), 0, 65535).astype(np.uint16))[1].tobytes()
     body = {"depth": {"data": base64.b64encode(png).decode(), "encoding": "png", "depth_scale": scale},
             "intrinsics": INTRINSICS, "extrinsics": T.tolist(),
             "options": {"top_k": 5, "mode": "depth", "max_width_m": 0.06, **options}}
     r = client.post("/grasp", json=body)
     assert r.status_code == 200, r.text
-    return r.json()["grasps"]
+    return r.json()
+
+
+def ask(client, depth: np.ndarray, T: np.ndarray, scale: float = 0.001, **options) -> list[dict]:
+    return answer(client, depth, T, scale, **options)["grasps"]
 
 
 def problems(grasps: list[dict], targets: list[Box], others: list[Box] = ()) -> list[str]:
@@ -152,3 +157,31 @@ def test_boxes_near_the_frame_corners_are_all_grasped_at_the_trained_scale(clien
     valid = [g["robot"] for g in grasps if g["valid"]]
     grasped = {i for i, b in enumerate(boxes) for r in valid if b.holds(r["x"], r["y"])}
     assert grasped == {0, 1, 2, 3}
+
+
+def test_the_whole_view_is_the_frame_s_rectangle_and_the_response_says_so(client):
+    maps = answer(client, render_depth(Scene([BOX]), TOP), TOP, return_maps=True, maps_format="npy")["maps"]
+    c = maps["crop"]
+    q = np.load(io.BytesIO(base64.b64decode(maps["q"]["data"])))
+    assert q.shape == (c["out_height"], c["out_width"]) and c["out_width"] % 16 == 0 and c["out_height"] % 16 == 0
+    assert c["out_height"] / c["out_width"] == pytest.approx(0.75, abs=0.03)
+    assert c["out_width"] == c["out_size"] and c["width"] == c["size"]  # size / out_size: the one scale
+    assert c["x0"] <= 0 and c["y0"] <= 0 and c["x0"] + c["width"] >= WIDTH and c["y0"] + c["height"] >= HEIGHT
+    assert c["height"] == -(-c["out_height"] * c["size"] // c["out_size"])
+
+
+@pytest.mark.parametrize("dy", [0.18, -0.18])
+def test_a_box_at_the_frame_s_top_or_bottom_is_grasped_where_the_square_view_grasps_it(client, dy):
+    """The rectangle's rows map back to the frame as the square's do: the best grasp on a box near the top or
+    bottom edge lands on the frame pixel that a square view of the box (an roi around it) finds, within 1 px."""
+    edge = Box(0.5, dy, 0.04, 0.04)
+    depth = render_depth(Scene([Box(0.5, 0.0, 0.04, 0.08), edge]), TOP)
+    z = TOP[2, 3] - edge.size_z
+    u, v = CX + (edge.x - TOP[0, 3]) * FX / z, CY - (edge.y - TOP[1, 3]) * FY / z
+    top = int(min(max(v - 40, 0), HEIGHT - 80))
+    whole = [g["pixel"] for g in ask(client, depth, TOP) if g["valid"] and edge.holds(g["robot"]["x"], g["robot"]["y"])]
+    square = [g["pixel"] for g in ask(client, depth, TOP, view="square", roi=[int(u) - 40, top, 80, 80])
+              if g["valid"] and edge.holds(g["robot"]["x"], g["robot"]["y"])]
+    assert whole and square
+    best = whole[0]
+    assert min(np.hypot(best["u"] - p["u"], best["v"] - p["v"]) for p in square) <= 1.0, (best, square)

@@ -120,7 +120,7 @@ def test_q_map_covers_the_model_crop_and_toggles(live, chromium):
     alpha = page.execute_script(
         "const c = document.getElementById('heat').getContext('2d');"
         "return [c.getImageData(arguments[0], arguments[1], 1, 1).data[3], c.getImageData(0, 0, 1, 1).data[3]];",
-        crop["x0"] + crop["size"] // 2, crop["y0"] + crop["size"] // 2)
+        crop["x0"] + crop["width"] // 2, crop["y0"] + crop["height"] // 2)
     assert alpha[0] > 0 and alpha[1] == 0  # drawn over the crop only (the frame's corner is outside it)
     assert by_id(page, "heat").is_displayed()
     by_id(page, "show-q").click()

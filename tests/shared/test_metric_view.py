@@ -12,7 +12,15 @@ from service.gripper import DEFAULT as PANDA
 from service.manifest import Manifest
 from service.pipeline import Frame, frame_grasps
 from service.postprocess import PostprocessConfig
-from service.preprocess import NoValidDepth, PreprocessConfig, choose_crop, preprocess, preprocess_view
+from service.preprocess import (
+    NoValidDepth,
+    PreprocessConfig,
+    choose_crop,
+    crop_resize,
+    pad_mask,
+    preprocess,
+    preprocess_view,
+)
 
 PRE = PreprocessConfig(kind="metric")
 POST = PostprocessConfig(width_max_m=0.10)
@@ -128,3 +136,52 @@ def test_the_whole_view_keeps_the_metric_scale_and_covers_the_frame_or_roi(roi):
     assert whole.out_size % 16 == 0 and whole.scale == pytest.approx(square.scale, rel=0.01)
     wanted = 640 if roi is None else max(roi[2], roi[3], square.size)
     assert whole.size >= wanted
+
+
+def test_the_whole_view_of_a_4_3_frame_is_a_rectangle_at_the_square_s_scale():
+    depth, rgb = box_frame(0.45, 640, 480, 474.0)
+    focal = (474.0 + 471.0) / 2
+    square, whole = choose_crop(depth, PRE, focal), choose_crop(depth, PRE, focal, whole=True)
+    assert whole.out_width % 16 == 0 and whole.out_height % 16 == 0
+    assert whole.out_height / whole.out_width == pytest.approx(0.75, abs=0.03)
+    assert whole.scale == pytest.approx(square.scale, rel=0.01)
+    assert whole.width >= 640 and whole.height >= 480 and (whole.out_height - 16) / whole.scale < 480  # no more
+    x = preprocess(depth, rgb, "rgbd", PRE, whole)
+    assert x.shape == (4, whole.out_height, whole.out_width)
+
+
+def test_an_roi_wider_than_one_metric_square_is_a_rectangle_as_tall_as_the_square():
+    depth, _ = box_frame(0.45, 640, 480, 474.0)
+    focal = (474.0 + 471.0) / 2
+    square = choose_crop(depth, PRE, focal)
+    whole = choose_crop(depth, PRE, focal, (20, 210, 600, 60), whole=True)
+    assert whole.width >= 600 and whole.height >= square.size and whole.out_height < whole.out_width
+    assert whole.out_height == pytest.approx(square.out_size, abs=16)
+
+
+def test_the_whole_view_resamples_both_axes_at_its_one_scale():
+    """A ramp of frame coordinates resampled into the rectangle reads, at every model pixel inside the frame, the
+    frame pixel its mapping names: a resize to the rectangle's shape would scale the rows apart from the columns."""
+    depth, _ = box_frame(0.45, 640, 480, 474.0)
+    whole = choose_crop(depth, PRE, (474.0 + 471.0) / 2, whole=True)
+    v, u = np.mgrid[0:480, 0:640].astype(np.float32)
+    rows, cols = np.arange(whole.out_height), np.arange(whole.out_width)
+    frame_u, _ = whole.model_to_frame(cols, 0)
+    _, frame_v = whole.model_to_frame(0, rows)
+    inside_u, inside_v = (frame_u >= 0) & (frame_u <= 639), (frame_v >= 0) & (frame_v <= 479)
+    assert np.abs(crop_resize(u, whole)[whole.out_height // 2, inside_u] - frame_u[inside_u]).max() < 0.01
+    assert np.abs(crop_resize(v, whole)[inside_v, whole.out_width // 2] - frame_v[inside_v]).max() < 0.01
+
+
+def test_the_whole_view_pads_only_what_lies_beyond_the_frame():
+    depth, rgb = box_frame(0.45, 640, 480, 474.0)
+    whole = choose_crop(depth, PRE, (474.0 + 471.0) / 2, whole=True)
+    pad = pad_mask(whole, depth.shape)
+    v, u = np.mgrid[0:whole.out_height, 0:whole.out_width]
+    frame_u, frame_v = whole.model_to_frame(u, v)
+    beyond = (frame_u < -0.5) | (frame_u > 639.5) | (frame_v < -0.5) | (frame_v > 479.5)
+    assert np.array_equal(pad, beyond)
+    assert pad.mean() < 0.05  # a square of the frame's width would pad a quarter
+    x, view = preprocess_view(depth, rgb, "rgbd", PRE, whole)
+    assert not view.seen[pad].any() and view.seen[~pad].mean() > 0.99  # all but a row at the edge, half pad
+    assert np.abs(x[-1][pad]).max() < 1e-3  # the pad reads as the support
