@@ -3,9 +3,10 @@
 one trained-size square at its centre (`view: square`, what the service answered before), measured in one run,
 interleaved, on the model that serves the mode (an int8 variant where it does).
 
-The whole view's input grows with the frame's area at the trained scale (0.82 mm per model pixel), so its cost
-grows with the height: the table gives each height's input size beside the time. Goal: the whole frame at 45 cm in
-at most 2.5x the square's time.
+The whole view's input is the frame's rectangle at the trained scale (0.82 mm per model pixel), so its cost grows
+with the frame's area at that scale, i.e. with the height: the table gives each height's input (width x height in
+model pixels; `input_px` is its longer side) beside the time. Goal: the whole frame at 45 cm in at most 2.5x the
+square's time.
 """
 from __future__ import annotations
 
@@ -49,13 +50,13 @@ def run(ctx: BenchContext) -> dict:
                 for view in VIEWS:  # warm-up: each input size once
                     for body, content_type in bodies[view]:
                         pipeline.run(body, content_type.encode(), time.perf_counter())
-                sides = {view: input_side(registry, args.mode, frames[0], view == "whole") for view in VIEWS}
-                rows += measure_height(pipeline, pool, bodies, sides, height, ctx.seconds)
+                shapes = {view: input_shape(registry, args.mode, frames[0], view == "whole") for view in VIEWS}
+                rows += measure_height(pipeline, pool, bodies, shapes, height, ctx.seconds)
     finally:
         pipeline.close()
     by = {(r["height_m"], r["view"]): r for r in rows}
     ratios = {f"{h:.2f}": round(by[(h, "whole")]["p50_ms"] / by[(h, "square")]["p50_ms"], 2) for h in heights}
-    print(table(rows, ["height_m", "view", "model", "input_px", "p50_ms", "p95_ms", "requests_per_s",
+    print(table(rows, ["height_m", "view", "model", "input_shape", "p50_ms", "p95_ms", "requests_per_s",
                        "concurrent_per_s"]))
     result = {**ctx.common(), "rows": rows, "whole_over_square_p50": ratios, "goal_at_45cm": GOAL_RATIO_45}
     if "0.45" in ratios:
@@ -65,14 +66,15 @@ def run(ctx: BenchContext) -> dict:
     return result
 
 
-def input_side(registry: Registry, mode: str, frame: BenchFrame, whole: bool) -> int:
-    """The side, in pixels, of the input the network gets for this frame and view."""
+def input_shape(registry: Registry, mode: str, frame: BenchFrame, whole: bool) -> tuple[int, int]:
+    """Width and height, in pixels, of the input the network gets for this frame and view."""
     model = registry.choose(mode, True)
     focal = (frame.intrinsics["fx"] + frame.intrinsics["fy"]) / 2
-    return choose_crop(frame.depth_m, model.manifest.preprocess, focal, None, whole and model.any_size).out_size
+    crop = choose_crop(frame.depth_m, model.manifest.preprocess, focal, None, whole and model.any_size)
+    return crop.out_width, crop.out_height
 
 
-def measure_height(pipeline: GraspPipeline, pool: ThreadPoolExecutor, bodies: dict, sides: dict, height: float,
+def measure_height(pipeline: GraspPipeline, pool: ThreadPoolExecutor, bodies: dict, shapes: dict, height: float,
                    seconds: float) -> list[dict]:
     """Lone requests, the two views interleaved so that both see the same machine, then each view at
     concurrency 4 (throughput)."""
@@ -100,7 +102,8 @@ def measure_height(pipeline: GraspPipeline, pool: ThreadPoolExecutor, bodies: di
         concurrent = n / (time.perf_counter() - started)
         stats = latency_summary(latencies[view])
         rows.append({"height_m": height, "view": view, "model": answers[view]["model"]["name"],
-                     "input_px": sides[view], "p50_ms": stats["p50_ms"], "p95_ms": stats["p95_ms"],
+                     "input_px": max(shapes[view]), "input_shape": "x".join(map(str, shapes[view])),
+                     "p50_ms": stats["p50_ms"], "p95_ms": stats["p95_ms"],
                      "requests_per_s": round(1000.0 / stats["p50_ms"], 2), "concurrent_per_s": round(concurrent, 2),
                      "n": stats["n"], "cpu_pressure": window.to_dict()})
     return rows
