@@ -37,6 +37,16 @@ rm -f "$OUT"/ugnet_rgbd_int8.*
 "$PY" -m sim_harness calibrate --models "$OUT" --mode rgbd --data "$DATA" --split "$RUN/split.json" \
   --images 150 --out "$RUN/calibration"
 
+# Offline, on the split's test images (real-camera scenes of objects the fine-tune never saw): rectangle top-1 and
+# the top grasp executed in each image's own scene, the shipped network beside the candidate.
+for folder in service/models "$OUT"; do
+  tag=$([ "$folder" = "$OUT" ] && echo candidate || echo shipped)
+  "$PY" -m model_export evaluate --onnx "$folder/ugnet_rgbd.onnx" --data "$DATA" --split "$RUN/split.json" \
+    --subset test --out "$RUN/evaluate_$tag.json"
+  GRASP_VARIANT=int8 "$PY" -m sim_harness verify --serve "$folder" --data "$DATA" --split "$RUN/split.json" \
+    --subset test --mode rgbd --out "$RUN/verify_$tag"
+done
+
 # Table I (the paper's scene, test objects, Panda) and the real scenes at 45 cm, int8 pinned as the figures before.
 export GRASP_VARIANT=int8
 "$PY" -m sim_harness trials --serve "$OUT" --objects test --heights 0.35 0.45 0.55 0.70 --trials "$TRIALS" \

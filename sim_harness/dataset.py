@@ -203,6 +203,15 @@ def project_grasps(grasps: list[dict], frame: Frame, occlusion_m: float) -> list
     return seen
 
 
+def settle_scene(physics: Physics, loader: ObjectLoader, pool: list, textures: TextureBank, cfg: GeneratorConfig,
+                 seed: int, scene_index: int) -> tuple[Scene, np.random.Generator]:
+    """Scene `scene_index` of a dataset, settled, and the generator its labels go on drawing from: what `verify`
+    rebuilds to execute grasps in the scene an image shows."""
+    rng = np.random.default_rng([seed, scene_index])
+    layout = cfg.layouts.draw(np.random.default_rng([seed, scene_index, 0]), cfg.scene.table_half_size_m)
+    return build_scene(physics, loader, pool, rng, textures, cfg.scene, layout), rng
+
+
 class SceneGenerator:
     """One simulation world that labels scenes and renders their views; one per worker process."""
 
@@ -247,10 +256,7 @@ class SceneGenerator:
         writes its scene file, then its views; returns the views' meta.json."""
         cfg = self.cfg
         t0 = time.perf_counter()
-        rng = np.random.default_rng([seed, scene_index])
-        layout = cfg.layouts.draw(np.random.default_rng([seed, scene_index, 0]),
-                                               cfg.scene.table_half_size_m)
-        scene = build_scene(self.physics, self.loader, self.pool, rng, self.textures, cfg.scene, layout)
+        scene, rng = settle_scene(self.physics, self.loader, self.pool, self.textures, cfg, seed, scene_index)
         t1 = time.perf_counter()
         indices = scene_views(scene_index, cfg.views_per_scene, images)
         views = []
@@ -265,7 +271,7 @@ class SceneGenerator:
         grasps = tested_grasps(labels, label_frame)
         write_json_atomic(scene_path(out, scene_index), {
             "scene": scene_index, "seed": seed, "object_ids": scene.object_ids, "object_set": cfg.objects,
-            "layout": {"kind": layout.kind, **json.loads(json.dumps(asdict(layout)))},
+            "layout": {"kind": scene.layout.kind, **json.loads(json.dumps(asdict(scene.layout)))},
             "label_view": {"intrinsics": asdict(label_frame.intrinsics),
                            "T_base_camera": label_frame.T_base_camera.tolist()},
             "candidates": {k: sum(g.kind == k for g in labels.grasps) for k in ("antipodal", "random")},

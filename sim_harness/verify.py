@@ -31,13 +31,13 @@ from client import Grasp, GraspClient
 from service.gripper import PANDA
 from service.postprocess import wrap_angle
 from sim_harness.catalogue import object_set
-from sim_harness.dataset import GeneratorConfig, image_index, image_stem
+from sim_harness.dataset import GeneratorConfig, image_index, image_stem, settle_scene
 from sim_harness.gripper import Gripper, GripperConfig, tcp_pose
 from sim_harness.labelling import FAILURES, ExecutionConfig, TrialResult, execute_grasp
 from sim_harness.objects import ObjectLoader, TextureBank
 from sim_harness.physics import Physics, Pose
 from sim_harness.planner import add_planner_arguments, open_planner, planner_name
-from sim_harness.scene import SceneConfig, build_scene
+from sim_harness.scene import SceneConfig
 
 TOP_K = 5
 NEIGHBOURHOOD_M = 0.007  # a labelled grasp is "near" an executed one within this distance across the table ...
@@ -90,7 +90,7 @@ class SceneCache:
 
     def __init__(self, cfg: GeneratorConfig, seed: int) -> None:
         self.cfg, self.seed = cfg, seed
-        self.physics, self.loader, self.textures = Physics(), ObjectLoader(), TextureBank()
+        self.physics, self.loader, self.textures = Physics(), ObjectLoader(), TextureBank(kinds=cfg.texture_kinds)
         self.pool = object_set(cfg.objects)
         self.scene_index: int | None = None
 
@@ -101,8 +101,8 @@ class SceneCache:
     def load(self, scene_index: int) -> None:
         if scene_index == self.scene_index:
             return
-        rng = np.random.default_rng([self.seed, scene_index])
-        self.scene = build_scene(self.physics, self.loader, self.pool, rng, self.textures, self.cfg.scene)
+        self.scene = settle_scene(self.physics, self.loader, self.pool, self.textures, self.cfg, self.seed,
+                                  scene_index)[0]
         self.gripper = Gripper(self.physics, self.cfg.gripper)
         self.state = self.physics.save_state()
         self.bodies = [o.body for o in self.scene.objects]
@@ -125,12 +125,20 @@ class SceneCache:
 
 
 def generator_config(data: Path) -> tuple[GeneratorConfig, int]:
-    """The generator's own configuration of a dataset (object set, clutter) and its seed, from dataset.json."""
+    """The generator's own configuration of a dataset (object set, clutter, layouts, textures) and its seed, from
+    dataset.json; a dataset written before layouts existed stood on the plain table."""
     summary = json.loads((data / "dataset.json").read_text())
     cfg = summary["config"]
-    scene = SceneConfig(objects_per_scene=tuple(cfg["scene"]["objects_per_scene"]))
+    default = GeneratorConfig()
+    scene = SceneConfig(objects_per_scene=tuple(cfg["scene"]["objects_per_scene"]),
+                        table_texture_probability=cfg["scene"].get("table_texture_probability",
+                                                                   default.scene.table_texture_probability))
+    layouts = cfg.get("layouts", {})
+    layouts = replace(default.layouts, **{k: tuple(tuple(w) if isinstance(w, list) else w for w in v)
+                                          for k, v in layouts.items()})
     gripper = GripperConfig(max_opening_m=cfg["gripper"]["max_opening_m"])
-    return replace(GeneratorConfig(), objects=cfg["objects"], scene=scene, gripper=gripper), int(summary["seed"])
+    return replace(default, objects=cfg["objects"], scene=scene, gripper=gripper, layouts=layouts,
+                   texture_kinds=cfg.get("texture_kinds", default.texture_kinds)), int(summary["seed"])
 
 
 def split_indices(split: Path, subset: str) -> list[int]:

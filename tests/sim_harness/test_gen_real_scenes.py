@@ -1,6 +1,8 @@
 """The generator's real-camera scenes: layouts (table edge with the floor below, bins), hard shapes, glare, and
 more table textures; a table-only dataset stays what it was."""
 import argparse
+import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -120,3 +122,34 @@ def test_four_texture_kinds_keep_the_bank_as_it_was_and_six_add_wood_and_tiles()
     six = TextureBank(count=6, kinds=6)
     images = [cv2.imread(p) for p in six.paths]
     assert len({img.tobytes() for img in images}) == 6
+
+
+def test_verify_rebuilds_the_very_scene_a_real_camera_image_shows(tmp_path):
+    """`verify` and `calibrate` execute grasps in the scene rebuilt from the dataset's seed: with layouts and more
+    textures it must be the scene the image was rendered from (its clean depth), not a plain-table redraw."""
+    from dataclasses import replace
+
+    from service.camera import Pinhole
+    from sim_harness.__main__ import main
+    from sim_harness.camera import CameraConfig, render
+    from sim_harness.dataset import image_stem
+    from sim_harness.verify import SceneCache, generator_config
+
+    assert main(["dataset", "--out", str(tmp_path), "--images", "2", "--views", "2", "--seed", "5",
+                 "--antipodal", "10", "--random", "3", "--retests", "1", "--samples", "0", "--workers", "1",
+                 "--layouts", "bin=1,table_edge=1", "--table-textures", "1", "--texture-kinds", "6",
+                 "--clutter", "2", "3", "--objects", "train_real"]) == 0
+    cfg, seed = generator_config(tmp_path)
+    assert cfg.texture_kinds == 6 and cfg.layouts.weights == (("bin", 1.0), ("table_edge", 1.0))
+    cache = SceneCache(cfg, seed)
+    try:
+        cache.load(0)
+        meta = json.loads(Path(f"{image_stem(tmp_path, 0)}meta.json").read_text())
+        assert cache.scene.layout.kind == meta["layout"] != "table"
+        assert cache.scene.object_ids == meta["object_ids"]
+        camera = replace(CameraConfig(), intrinsics=Pinhole(**meta["intrinsics"]))
+        again = render(cache.physics, np.array(meta["T_base_camera"]), camera).depth_m
+        clean = cv2.imread(str(image_stem(tmp_path, 0).parent / meta["clean_depth"]), cv2.IMREAD_UNCHANGED)
+        assert np.mean(np.abs(again - clean) < 0.001) > 0.99
+    finally:
+        cache.close()
