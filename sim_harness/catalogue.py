@@ -53,9 +53,7 @@ class ObjectSpec:
 
 def _shape_parts(kind: str, rng: np.random.Generator) -> tuple[Part, ...]:
     """Procedural shapes spanning widths that fit the 8 cm gripper and some that do not."""
-    def box(sx: float, sy: float, sz: float, x: float = 0.0, y: float = 0.0) -> Part:
-        return Part("box", half_extents=(sx / 2, sy / 2, sz / 2), position=(x, y, 0.0))
-
+    box = Part.box
     if kind == "box":
         return (box(rng.uniform(0.015, 0.11), rng.uniform(0.02, 0.12), rng.uniform(0.02, 0.08)),)
     if kind == "cylinder":
@@ -100,8 +98,7 @@ def _adversarial_parts(kind: str, rng: np.random.Generator) -> tuple[Part, ...]:
     """Objects built to be hard in the way Dex-Net's adversarial set is: non-convex, most of the body too wide for
     the gripper, a thin flange, handle or bar as the only graspable part, or curved sides that push the fingers
     off. Body frame at the object's centre; z up."""
-    def box(sx: float, sy: float, sz: float, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Part:
-        return Part("box", half_extents=(sx / 2, sy / 2, sz / 2), position=(x, y, z))
+    box = Part.box
 
     def post(radius: float, height: float, x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Part:
         return Part("cylinder", radius=radius, length=height, position=(x, y, z))

@@ -29,12 +29,6 @@ SUPERQUADRIC_COUNT = 120
 LYING = tuple(Rotation.from_euler("y", 90, degrees=True).as_quat())  # a cylinder's axis along body x
 
 
-def _box(sx: float, sy: float, sz: float, x: float = 0.0, y: float = 0.0, z: float = 0.0,
-         yaw: float = 0.0) -> Part:
-    return Part("box", half_extents=(sx / 2, sy / 2, sz / 2), position=(x, y, z),
-                orientation=tuple(Rotation.from_euler("z", yaw).as_quat()))
-
-
 def _bar(radius: float, length: float, x: float = 0.0, y: float = 0.0, z: float = 0.0, yaw: float = 0.0) -> Part:
     """A cylinder lying along the direction `yaw` in the body's xy plane."""
     q = (Rotation.from_euler("z", yaw) * Rotation.from_quat(LYING)).as_quat()
@@ -46,7 +40,7 @@ def composite_parts(kind: str, rng: np.random.Generator) -> tuple[Part, ...]:
     if kind == "hammer":  # a thin handle; the head, wider than the handle, at one end
         length, r = rng.uniform(0.10, 0.17), rng.uniform(0.008, 0.014)
         head = (rng.uniform(0.02, 0.035), rng.uniform(0.05, 0.09), rng.uniform(0.02, 0.035))
-        return _bar(r, length), _box(*head, x=length / 2 + head[0] / 2 - 0.004)
+        return _bar(r, length), Part.box(*head, x=length / 2 + head[0] / 2 - 0.004)
     if kind == "bottle":  # a wide body lying down with a narrow neck
         r, length = rng.uniform(0.022, 0.035), rng.uniform(0.07, 0.12)
         neck_r, neck = rng.uniform(0.008, 0.013), rng.uniform(0.025, 0.045)
@@ -54,7 +48,7 @@ def composite_parts(kind: str, rng: np.random.Generator) -> tuple[Part, ...]:
     if kind == "tool":  # a box grip with a bar sticking out of it (a screwdriver, a brush)
         grip = (rng.uniform(0.04, 0.08), rng.uniform(0.018, 0.03), rng.uniform(0.018, 0.03))
         r, bar = rng.uniform(0.004, 0.009), rng.uniform(0.04, 0.10)
-        return _box(*grip), _bar(r, bar, x=grip[0] / 2 + bar / 2 - 0.002, z=r - grip[2] / 2)
+        return Part.box(*grip), _bar(r, bar, x=grip[0] / 2 + bar / 2 - 0.002, z=r - grip[2] / 2)
     if kind == "chain":  # 2-4 links end to end at random angles
         parts, x, y, heading = [], 0.0, 0.0, 0.0
         height = rng.uniform(0.015, 0.04)
@@ -62,7 +56,7 @@ def composite_parts(kind: str, rng: np.random.Generator) -> tuple[Part, ...]:
             length, thick = rng.uniform(0.03, 0.08), rng.uniform(0.012, 0.03)
             cx, cy = x + math.cos(heading) * length / 2, y + math.sin(heading) * length / 2
             if rng.random() < 0.5:
-                parts.append(_box(length, thick, height, cx, cy, yaw=heading))
+                parts.append(Part.box(length, thick, height, cx, cy, yaw=heading))
             else:
                 radius = min(thick, height) / 2
                 parts.append(_bar(radius, length, cx, cy, radius - height / 2, yaw=heading))

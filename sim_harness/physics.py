@@ -6,6 +6,7 @@ are set in one place. This module knows nothing about grasps, cameras or dataset
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -41,6 +42,13 @@ class Part:
     position: tuple[float, float, float] = (0.0, 0.0, 0.0)
     orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
     vertices: tuple[tuple[float, float, float], ...] = ()  # "mesh" collision given as a convex hull's points
+
+    @staticmethod
+    def box(sx: float, sy: float, sz: float, x: float = 0.0, y: float = 0.0, z: float = 0.0,
+            yaw: float = 0.0) -> Part:
+        """A box of full sizes sx x sy x sz centred at (x, y, z), turned by `yaw` about the body's z axis."""
+        orientation = (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+        return Part("box", half_extents=(sx / 2, sy / 2, sz / 2), position=(x, y, z), orientation=orientation)
 
 
 _SHAPE_TYPES = {"box": p.GEOM_BOX, "cylinder": p.GEOM_CYLINDER, "mesh": p.GEOM_MESH}
