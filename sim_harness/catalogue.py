@@ -204,7 +204,7 @@ def _named_set(name: str) -> list[ObjectSpec]:
     if name == "train":
         return random_urdfs(test=False) + procedural_shapes() + toys()
     if name == "train_real":
-        return random_urdfs(test=False) + procedural_shapes() + toys() + hard_shapes()
+        return _named_set("train") + hard_shapes()
     if name == "hard":
         return hard_shapes()
     if name == "test":

@@ -30,6 +30,7 @@ import math
 import multiprocessing
 import os
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -41,7 +42,7 @@ from tqdm import tqdm
 from service.camera import Pinhole
 from service.postprocess import wrap_angle
 from sim_harness.camera import CameraConfig, Frame, deproject, look_at_pose, project, render
-from sim_harness.catalogue import object_set
+from sim_harness.catalogue import ObjectSpec, object_set
 from sim_harness.grasp_sampling import ImageGrasp, SamplingConfig, sample_candidates
 from sim_harness.gripper import Gripper, GripperConfig
 from sim_harness.labelling import ExecutionConfig, Labels, label_grasps
@@ -77,11 +78,11 @@ class LayoutConfig:
         if name == "table_edge":
             side = list(SIDES)[int(rng.integers(len(SIDES)))]
             return edge_layout(side, float(rng.uniform(*self.edge_distance_m)),
-                                     float(rng.uniform(*self.floor_below_m)), table_half_m, colour)
+                               float(rng.uniform(*self.floor_below_m)), table_half_m, colour)
         if name == "bin":
             inner = tuple(float(v) for v in rng.uniform(*self.bin_inner_half_m, 2))
             return Layout(bin=Bin(inner_half_m=inner, wall_height_m=float(rng.uniform(*self.bin_wall_height_m)),
-                                        rgba=colour))
+                                  rgba=colour))
         return PLAIN_TABLE
 
 
@@ -203,8 +204,8 @@ def project_grasps(grasps: list[dict], frame: Frame, occlusion_m: float) -> list
     return seen
 
 
-def settle_scene(physics: Physics, loader: ObjectLoader, pool: list, textures: TextureBank, cfg: GeneratorConfig,
-                 seed: int, scene_index: int) -> tuple[Scene, np.random.Generator]:
+def settle_scene(physics: Physics, loader: ObjectLoader, pool: Sequence[ObjectSpec], textures: TextureBank,
+                 cfg: GeneratorConfig, seed: int, scene_index: int) -> tuple[Scene, np.random.Generator]:
     """Scene `scene_index` of a dataset, settled, and the generator its labels go on drawing from: what `verify`
     rebuilds to execute grasps in the scene an image shows."""
     rng = np.random.default_rng([seed, scene_index])

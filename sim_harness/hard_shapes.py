@@ -17,6 +17,7 @@ import functools
 import math
 import tempfile
 import zlib
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -63,8 +64,7 @@ def composite_parts(kind: str, rng: np.random.Generator) -> tuple[Part, ...]:
             x, y = cx + math.cos(heading) * length / 2, cy + math.sin(heading) * length / 2
             heading += rng.uniform(-2.0, 2.0)
         mx, my = np.mean([q.position[0] for q in parts]), np.mean([q.position[1] for q in parts])
-        return tuple(Part(q.shape, q.half_extents, q.radius, q.length, position=(q.position[0] - mx,
-                          q.position[1] - my, q.position[2]), orientation=q.orientation) for q in parts)
+        return tuple(replace(q, position=(q.position[0] - mx, q.position[1] - my, q.position[2])) for q in parts)
     raise ValueError(f"unknown composite kind {kind!r}")
 
 
