@@ -1,12 +1,12 @@
 """Whether a robot can execute a grasp, judged in the model's view: the rules behind `valid` that need the relief.
 
-A grasp is a promise that the fingers can go where it says (docs/design.md, "Validity rules"). In the view this means:
-a support was found under the scene (`no_support` otherwise); the centre stands on something above it, never on
-bare table, floor or padding (`no_object`); the chord closed on both sides inside what the camera saw (`edge`); and
-each finger, opened to the chord plus the gripper's margin and lowered to the pads' level, finds its space free of
-other relief — a neighbour, a wall (`collision`), or leaves the view where nothing is known (`edge`); and the pads
-meet no flat face slanted beyond their friction cone (`oblique`). The rules in the base frame (workspace, table_z,
-opening) are `service.geometry.validity`'s. No FastAPI or onnxruntime here.
+A grasp is a promise that the fingers can go where it says (docs/design.md, "Validity rules"). In the view this
+means: a support was found under the scene (`no_support` otherwise); the centre stands on something above it, never
+on bare table, floor, padding or a container's wall (`no_object`; `service.walls`); the chord closed on both sides
+inside what the camera saw (`edge`); and each finger, opened to the chord plus the gripper's margin and lowered to
+the pads' level, finds its space free of other relief — a neighbour, a wall (`collision`), or leaves the view where
+nothing is known (`edge`); and the pads meet no flat face slanted beyond their friction cone (`oblique`). The rules
+in the base frame (workspace, table_z, opening) are `service.geometry.validity`'s. No FastAPI or onnxruntime here.
 """
 
 from __future__ import annotations
@@ -31,6 +31,12 @@ def centre_height_m(height_m: np.ndarray, u: float, v: float) -> float:
     if not (0 <= col < cols and 0 <= row < rows):
         return -math.inf
     return float(np.median(height_m[max(0, row - 1):row + 2, max(0, col - 1):col + 2]))
+
+
+def on_wall(walls: np.ndarray, u: float, v: float) -> bool:
+    """Whether most of the 3 x 3 pixels around a map point are on a wall."""
+    col, row = int(round(u)), int(round(v))
+    return bool(walls[max(0, row - 1):row + 2, max(0, col - 1):col + 2].mean() > 0.5)
 
 
 def finger_reason(view: View, u: float, v: float, angle: float, width_px: float, level_m: float,
@@ -72,13 +78,14 @@ def finger_reason(view: View, u: float, v: float, angle: float, width_px: float,
 
 
 def view_reason(view: View, u: float, v: float, angle: float, chord: Chord | None, gripper: Gripper,
-                px_per_m: float) -> str | None:
+                px_per_m: float, walls: np.ndarray) -> str | None:
     """Why a grasp centred at map point (u, v) cannot be executed (module docstring); None when it can.
-    `chord` is the measured one (None: the centre is on no object)."""
+    `chord` is the measured one (None: the centre is on no object); `walls` marks the map's walls
+    (`service.walls.wall_mask`)."""
     if not view.support.found:
         return "no_support"
     centre = centre_height_m(view.height_m, u, v)
-    if chord is None or centre < MIN_CHORD_RELIEF_M:
+    if chord is None or centre < MIN_CHORD_RELIEF_M or on_wall(walls, u, v):
         return "no_object"
     if not chord.closed:
         return "edge"

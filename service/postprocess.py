@@ -28,6 +28,7 @@ from service.executable import view_reason
 from service.gripper import DEFAULT as DEFAULT_GRIPPER
 from service.gripper import Gripper
 from service.preprocess import View
+from service.walls import wall_mask
 
 
 @dataclass(frozen=True)
@@ -207,8 +208,11 @@ def candidates(
     sigma = cfg.q_sigma if cfg.select_sigma is None else cfg.select_sigma
     ranked = _blur(q, sigma)
     unit = width_unit(cfg, px_per_m)
+    walls = None
     if view is not None:
         height_m = view.height_m
+        if cfg.measure_width and view.support.found and px_per_m is not None:
+            walls = wall_mask(view.height_m, view.in_frame, gripper.max_opening_m * px_per_m)
     for r, c in find_peaks(ranked, pool, -np.inf, cfg.nms_radius_px):
         quality = cfg.quality(ranked[r, c] if cfg.select_sigma is None else _smoothed_at(q, r, c, cfg.q_sigma))
         if quality < min_quality:
@@ -233,8 +237,8 @@ def candidates(
             if view is not None:
                 end_depths = chord_end_depths(view.depth_m, u, v, float(angle), width_px)
         reason = None
-        if view is not None and measured:
-            reason = view_reason(view, u, v, float(angle), chord, gripper, px_per_m)
+        if walls is not None and measured:
+            reason = view_reason(view, u, v, float(angle), chord, gripper, px_per_m, walls)
         elif view is not None and not view.support.found:
             reason = "no_support"
         yield PixelGrasp(u=u, v=v, angle=float(angle), width_px=width_px, quality=quality, width_m=width_m,

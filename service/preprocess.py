@@ -404,6 +404,7 @@ class View:
     seen: np.ndarray
     support: Support
     crop: Crop
+    in_frame: np.ndarray  # pixels inside the frame (not the crop's padding): the edge of what the camera saw
 
 
 def pad_mask(crop: Crop, frame_shape: tuple[int, ...]) -> np.ndarray:
@@ -433,7 +434,7 @@ def depth_view(depth_m: np.ndarray, crop: Crop, cfg: PreprocessConfig) -> tuple[
     small[pad] = plane[pad]
     filled = inpaint_depth(small, cfg.inpaint_radius_px)
     height_m = plane - filled
-    view = View(height_m=height_m, depth_m=filled, seen=seen, support=support, crop=crop)
+    view = View(height_m=height_m, depth_m=filled, seen=seen, support=support, crop=crop, in_frame=~pad)
     if cfg.kind == "metric":
         return np.clip(height_m / cfg.relief_scale_m, -1.0, 1.0).astype(np.float32), view
     return normalise_depth(filled, cfg), view

@@ -1,15 +1,17 @@
-"""The scenes a closed-loop trial can be set in, as real cameras see them: `table` (the paper's: the object on a
-wide table, the camera looking straight down at it), `table_edge` (the table ends a few centimetres beside the
-object and the floor lies 70 cm below, in view beyond the edge), `bin` (the object inside an open bin on the table)
-and `tilted` (the table, seen by a camera tilted 30 degrees from the vertical at the same distance).
+"""The scenes a closed-loop trial can be set in, as real cameras see them: `table` (the paper's: the object on a wide
+table, the camera looking straight down at it), `table_edge` (the table ends a few centimetres beside the object and
+the floor lies 70 cm below, in view beyond the edge), `bin` (the object inside an open bin on the table),
+`bin_unbounded` (the same bin, the request carrying the robot's whole workspace: a robot that does not know where
+its bin stands, so only the service's walls rule keeps the fingers off the rims) and `tilted` (the table, seen by a
+camera tilted 30 degrees from the vertical at the same distance).
 
-A trial's scene is drawn from its seed alone (which edge and how far, which way the camera leans), from a
-generator of its own, so the object, its drop and the sensor noise are the same in every scene. The scene says
-where the physical layout stands (`scene.Layout`, built by `scene.build_scene`), where the camera is, how high
-the support the object stands on is and which workspace a careful user would send with the request: the robot's,
-cut to the table top beyond an edge; in a bin, its inside less half a finger pad's width along each wall, where no
-grasp of an object can be centred (a pad there would be in the wall) but a grasp across a wall's rim would be. It
-builds, renders and grasps nothing itself.
+A trial's scene is drawn from its seed alone (which edge and how far, which way the camera leans), from a generator
+of its own, so the object, its drop and the sensor noise are the same in every scene. The scene says where the
+physical layout stands (`scene.Layout`, built by `scene.build_scene`), where the camera is, how high the support the
+object stands on is and which workspace a careful user would send with the request: the robot's, cut to the table
+top beyond an edge; in a bin, its inside less half a finger pad's width along each wall, where no grasp of an object
+can be centred (a pad there would be in the wall) but a grasp across a wall's rim would be. It builds, renders and
+grasps nothing itself.
 """
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ from sim_harness.camera import look_at_pose
 from sim_harness.robot import Robot, Workspace
 from sim_harness.scene import PLAIN_TABLE, SIDES, Bin, Layout, SceneConfig, edge_layout
 
-SCENES = ("table", "table_edge", "bin", "tilted")
+SCENES = ("table", "table_edge", "bin", "bin_unbounded", "tilted")
 
 
 @dataclass(frozen=True)
@@ -59,7 +61,7 @@ class TrialScene:
     def workspace(self, robot: Robot) -> Workspace:
         """The workspace the request carries: the robot's, cut to the support's footprint (in the base frame)."""
         ws = robot.workspace
-        if self.layout.bin is None and self.edge_side is None:
+        if (self.layout.bin is None and self.edge_side is None) or self.name == "bin_unbounded":
             return ws
         if self.layout.bin is not None:
             hx, hy = (half - self.cfg.bin_wall_clearance_m for half in self.layout.bin.inner_half_m)
@@ -82,7 +84,7 @@ class TrialScene:
         if self.name == "table_edge":
             return {"edge_side": self.edge_side, "edge_distance_m": self.edge_distance_m,
                     "floor_below_m": self.layout.floor_below_m}
-        if self.name == "bin":
+        if self.layout.bin is not None:
             b = self.layout.bin
             return {"inner_m": [2 * b.inner_half_m[0], 2 * b.inner_half_m[1]], "wall_height_m": b.wall_height_m,
                     "floor_m": b.floor_m, "wall_clearance_m": self.cfg.bin_wall_clearance_m}
@@ -99,7 +101,7 @@ def draw_trial_scene(name: str, seed: list[int], cfg: TrialSceneConfig = TrialSc
     if name == "table":
         return TrialScene(name, cfg=cfg)
     rng = np.random.default_rng([*seed, SCENES.index(name)])
-    if name == "bin":
+    if name in ("bin", "bin_unbounded"):
         return TrialScene(name, Layout(bin=cfg.bin), cfg=cfg)
     side = list(SIDES)[int(rng.integers(len(SIDES)))]
     if name == "tilted":

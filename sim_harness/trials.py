@@ -318,7 +318,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", choices=SCENES, default="table",
                         help="table (the paper's, default), table_edge (the table ends 5-9 cm beside the object, "
                              "the floor 70 cm below in view), bin (inside a 30 x 34 cm bin with 8 cm walls; its "
-                             "inside, less 1 cm along the walls, is the request's workspace) or tilted (the camera "
+                             "inside, less 1 cm along the walls, is the request's workspace), bin_unbounded (the "
+                             "same bin, the request carrying the robot's whole workspace) or tilted (the camera "
                              "30 degrees off the vertical at the same distance; the robot still grasps top-down)")
     parser.add_argument("--max-predictions", type=int, default=3,
                         help="frames to try per trial while the grasp is invalid or unreachable (default 3)")

@@ -83,10 +83,28 @@ def test_the_floor_beyond_the_table_edge_is_never_grasped_nor_hides_the_box(clie
 
 
 def test_in_a_bin_the_box_is_grasped_not_the_walls(client):
-    walls = [Box(0.385, 0.0, 0.01, 0.24, 0.10), Box(0.615, 0.0, 0.01, 0.24, 0.10),
-             Box(0.5, -0.125, 0.24, 0.01, 0.10), Box(0.5, 0.125, 0.24, 0.01, 0.10)]
     inside = {"min": [0.395, -0.115, -0.05], "max": [0.605, 0.115, 0.5]}
-    grasps = ask(client, render_depth(Scene([BOX], walls=walls), TOP), TOP, workspace=inside)
+    grasps = ask(client, render_depth(Scene([BOX], walls=BIN_WALLS), TOP), TOP, workspace=inside)
+    assert_trustworthy(grasps, [BOX], BIN_WALLS)
+
+
+BIN_WALLS = [Box(0.385, 0.0, 0.01, 0.24, 0.10), Box(0.615, 0.0, 0.01, 0.24, 0.10),
+             Box(0.5, -0.125, 0.24, 0.01, 0.10), Box(0.5, 0.125, 0.24, 0.01, 0.10)]
+
+
+def test_in_a_bin_sent_without_its_inside_no_rim_is_valid_and_the_box_is_grasped(client):
+    """A robot that does not know where its bin is: the walls' rims are closed 1 cm chords standing 10 cm above the
+    bin's floor, which the network rates highly, yet no hand can lift a bin by its rim."""
+    grasps = ask(client, render_depth(Scene([BOX], walls=BIN_WALLS), TOP), TOP)
+    assert_trustworthy(grasps, [BOX], BIN_WALLS)
+
+
+@pytest.mark.parametrize("walls", [
+    [Box(0.69, 0.0, 0.012, 1.0, 0.08)],  # one wall crossing the whole view
+    [Box(0.69, 0.0, 0.012, 1.0, 0.08), Box(0.5, 0.16, 1.0, 0.012, 0.08)],  # a bin's corner, both walls out of view
+], ids=["wall", "corner"])
+def test_a_bin_larger_than_the_view_leaves_its_walls_ungrasped(client, walls):
+    grasps = ask(client, render_depth(Scene([BOX], walls=walls), TOP), TOP)
     assert_trustworthy(grasps, [BOX], walls)
 
 

@@ -1,0 +1,68 @@
+"""The walls' rule on height maps drawn by hand (model pixels of 1 mm): what encloses more than the hand spans or
+runs out of the view twice is a wall; a mug's rim, a box cut by the view's edge and a box leaning on a wall are not."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from service.walls import wall_mask
+
+ROWS, COLS = 400, 500
+SPAN_PX = 80.0  # an 8 cm opening at 1 mm per pixel
+FRAME = np.ones((ROWS, COLS), bool)
+
+
+def ring(heights: np.ndarray, top: int, left: int, size: int, thick: int, height: float) -> None:
+    heights[top:top + size, left:left + size] = height
+    heights[top + thick:top + size - thick, left + thick:left + size - thick] = 0.0
+
+
+def test_a_bin_enclosing_more_than_the_hand_spans_is_a_wall_and_what_lies_in_it_is_not():
+    h = np.zeros((ROWS, COLS), np.float32)
+    ring(h, 50, 100, 300, 12, 0.10)
+    h[180:220, 230:330] = 0.03
+    walls = wall_mask(h, FRAME, SPAN_PX)
+    assert walls[55, 200] and walls[200, 105]
+    assert not walls[200, 280].any()
+
+
+def test_a_mug_s_rim_enclosing_less_than_the_hand_spans_is_an_object():
+    h = np.zeros((ROWS, COLS), np.float32)
+    ring(h, 150, 200, 70, 5, 0.09)
+    assert not wall_mask(h, FRAME, SPAN_PX).any()
+
+
+def test_a_wall_crossing_the_view_is_a_wall_and_a_box_cut_by_the_view_s_edge_is_not():
+    h = np.zeros((ROWS, COLS), np.float32)
+    h[:, 440:452] = 0.08
+    h[0:40, 100:180] = 0.03  # cut by the top edge: it leaves the view once
+    walls = wall_mask(h, FRAME, SPAN_PX)
+    assert walls[:, 445].all()
+    assert not walls[:, :400].any()
+
+
+def test_a_bin_s_corner_leaving_the_view_on_two_sides_is_a_wall():
+    h = np.zeros((ROWS, COLS), np.float32)
+    h[:300, 400:412] = 0.08
+    h[288:300, :412] = 0.08
+    walls = wall_mask(h, FRAME, SPAN_PX)
+    assert walls[100, 405] and walls[294, 50]
+
+
+def test_a_box_leaning_on_a_wall_is_its_own_part():
+    h = np.zeros((ROWS, COLS), np.float32)
+    h[:, 440:452] = 0.08
+    h[150:250, 400:440] = 0.04  # touching the wall, 4 cm lower than its rim
+    walls = wall_mask(h, FRAME, SPAN_PX)
+    assert walls[200, 445] and not walls[160:240, 405:435].any()
+
+
+def test_the_frame_s_padding_is_where_the_view_ends():
+    """A wall ending 6 px before the map's edge, where the frame ends and padding begins, runs out of what was
+    seen; the same wall ending well inside the frame does not."""
+    h = np.zeros((ROWS, COLS), np.float32)
+    h[6:ROWS - 6, 440:452] = 0.08
+    padded = np.zeros((ROWS, COLS), bool)
+    padded[6:ROWS - 6, 6:COLS - 6] = True
+    assert wall_mask(h, padded, SPAN_PX)[:, 445].any()
+    assert not wall_mask(h, FRAME, SPAN_PX).any()
