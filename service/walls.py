@@ -10,8 +10,8 @@ read in the model's view (heights above the support, model pixels):
 - it runs out of what was seen at two separate places (the view's edge, the frame's edge): a wall crossing the
   view, a bin's corner. An object cut by the view's edge leaves it once.
 
-Relief is split into parts along steep steps first, so an object leaning on a wall stays its own part. An object
-longer than the view, seen crossing it, reads as a wall: narrow nothing around it, or widen the view. No FastAPI
+A part is a connected piece of relief, so an object leaning on a wall is read as part of the wall (no grasp is
+offered on it: the safe side), and an object longer than the view, seen crossing it, reads as a wall too. No FastAPI
 or onnxruntime here.
 """
 
@@ -21,9 +21,8 @@ import cv2
 import numpy as np
 
 RELIEF_M = 0.01  # what stands this far above the support is relief (the walls' rule reads no lower)
-STEP_M = 0.005  # a height change this large between neighbouring model pixels is a step between two parts
-BORDER_PX = 4  # what lies this close to the view's or the frame's edge runs out of what was seen (a step
-# between the frame and its padding takes 2 px off the relief there)
+BORDER_PX = 4  # what lies this close to the view's or the frame's edge runs out of what was seen (the frame's
+# last pixels blur into its padding)
 SAME_EXIT_PX = 12  # two places a part leaves the view, closer than this along the edge, are one place
 
 
@@ -31,10 +30,7 @@ def wall_mask(height_m: np.ndarray, in_frame: np.ndarray, span_px: float) -> np.
     """Map pixels on a wall (module docstring): parts of the relief that enclose support wider than `span_px` (the
     gripper's largest opening in model pixels) or leave what was seen (`in_frame`: not padding) at two places."""
     relief = height_m > RELIEF_M
-    steps = np.zeros_like(relief)
-    steps[:, 1:] |= np.abs(np.diff(height_m, axis=1)) > STEP_M
-    steps[1:, :] |= np.abs(np.diff(height_m, axis=0)) > STEP_M
-    parts = (relief & ~cv2.dilate(steps.astype(np.uint8), np.ones((2, 2), np.uint8)).astype(bool)).astype(np.uint8)
+    parts = relief.astype(np.uint8)  # a part: a connected piece of relief
     count, labels = cv2.connectedComponents(parts, connectivity=8)
     if count <= 1:
         return np.zeros_like(relief)
@@ -46,11 +42,12 @@ def wall_mask(height_m: np.ndarray, in_frame: np.ndarray, span_px: float) -> np.
 
 
 def _enclosing(parts: np.ndarray, labels: np.ndarray, span_px: float) -> list[int]:
-    """Labels of the parts with a hole wider than `span_px` across its narrowest side."""
+    """Labels of the parts with a hole wider than `span_px` across its narrowest side (and larger than a square of
+    that side: a long thin gap between two parts encloses nothing)."""
     contours, hierarchy = cv2.findContours(parts, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     found = []
     for contour, (_, _, _, parent) in zip(contours, hierarchy[0] if hierarchy is not None else [], strict=True):
-        if parent >= 0 and min(cv2.minAreaRect(contour)[1]) > span_px:
+        if parent >= 0 and cv2.contourArea(contour) > span_px**2 and min(cv2.minAreaRect(contour)[1]) > span_px:
             col, row = contours[parent][0][0]
             found.append(int(labels[row, col]))
     return found

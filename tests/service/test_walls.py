@@ -1,5 +1,5 @@
 """The walls' rule on height maps drawn by hand (model pixels of 1 mm): what encloses more than the hand spans or
-runs out of the view twice is a wall; a mug's rim, a box cut by the view's edge and a box leaning on a wall are not."""
+runs out of the view twice is a wall; a mug's rim and a box cut by the view's edge are not."""
 
 from __future__ import annotations
 
@@ -49,12 +49,13 @@ def test_a_bin_s_corner_leaving_the_view_on_two_sides_is_a_wall():
     assert walls[100, 405] and walls[294, 50]
 
 
-def test_a_box_leaning_on_a_wall_is_its_own_part():
+def test_a_box_leaning_on_a_wall_is_read_as_the_wall_the_safe_side():
     h = np.zeros((ROWS, COLS), np.float32)
     h[:, 440:452] = 0.08
     h[150:250, 400:440] = 0.04  # touching the wall, 4 cm lower than its rim
+    h[150:250, 200:240] = 0.04  # the same box in the open
     walls = wall_mask(h, FRAME, SPAN_PX)
-    assert walls[200, 445] and not walls[160:240, 405:435].any()
+    assert walls[200, 445] and walls[160:240, 405:435].all() and not walls[:, 150:300].any()
 
 
 def test_the_frame_s_padding_is_where_the_view_ends():
