@@ -14,7 +14,7 @@ const COLUMNS = [  // grasp table after rank, quality, valid and reason: [field 
 // What each reason of an invalid grasp means (the API's `reason`), shown when the pointer rests on it.
 const REASONS = {
   no_support: "no surface found under the scene to stand objects on",
-  no_object: "bare table, floor or padding under the centre: nothing to grasp",
+  no_object: "bare table, floor, padding or a wall under the centre: nothing to grasp",
   edge: "the chord or a finger runs into the view's edge, the frame's edge or missing depth",
   collision: "a finger, opened and lowered, would land on other relief (a neighbour, a wall)",
   no_depth: "no depth reading near the centre",
