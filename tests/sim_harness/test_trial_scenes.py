@@ -233,3 +233,15 @@ def test_oracle_trials_run_in_every_scene_and_report_a_row_per_scene(tmp_path):
     table = (tmp_path / "table_i.md").read_text()
     for scene in ("table_edge", "bin", "tilted"):
         assert f"Depth+RGB [panda, {scene}]" in table and f"rgbd / panda / {scene} |" in table
+
+
+def test_an_unbounded_bin_trial_is_the_same_bin_and_sends_the_robots_whole_workspace():
+    bounded = draw_trial_scene("bin", [0, 450, 1])
+    with Physics() as physics:
+        unbounded, scene, frame, T = scene_and_frame(physics, "bin_unbounded", 1)
+        robot = make_robot("floating", physics)
+        assert unbounded.layout == bounded.layout and unbounded.describe() == bounded.describe()
+        assert unbounded.workspace(robot) == robot.workspace != bounded.workspace(robot)
+    b = unbounded.layout.bin
+    rims = np.abs(seen_points(frame, T)[:, 2] - b.wall_height_m) < 0.003
+    assert rims.mean() > 0.03
