@@ -30,7 +30,7 @@ from bench.report import PressureWindow, latency_summary, table, write_result
 from bench.server import ServiceProcess
 from service.body import parse_body
 from service.decode import decode_depth, decode_rgb
-from service.pipeline import decode_frame, frame_grasps, model_input
+from service.pipeline import decode_frame, frame_grasps, infer_view, model_input
 from service.preprocess import crop_resize, depth_view, inpaint_depth, resample_depth
 from service.registry import Registry
 from service.settings import Settings
@@ -61,7 +61,7 @@ def time_request(registry: Registry, body: bytes, content_type: bytes, side: Thr
     x, view = model_input(frame, model)
     crop = view.crop
     lap("preprocess")
-    out = model.infer(x[None])
+    out, _ = infer_view(model, x, view)
     lap("inference")
     _, grasps = frame_grasps(out, model, view, frame, req.options.gripper_geometry(), settings.depth_window_px)
     lap("postprocess")  # decoding, chords, validity and geometry: done together, one candidate at a time

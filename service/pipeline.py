@@ -24,6 +24,7 @@ from service.errors import invalid
 from service.geometry import Pinhole, centre_depth, rigid_transform, to_robot, validity, with_frame_width
 from service.gripper import Gripper
 from service.metrics import Metrics
+from service.occupied import occupied_window, paste
 from service.overlay import overlay_png
 from service.plausible import check_depth_range, check_principal_point, check_support_height, check_translation
 from service.postprocess import PEAK_POOL, PixelGrasp, candidates, smooth_maps
@@ -123,6 +124,20 @@ def model_input(frame: Frame, model: LoadedModel) -> tuple[np.ndarray, View]:
     return x, view
 
 
+def infer_view(model: LoadedModel, x: np.ndarray, view: View) -> tuple[dict[str, np.ndarray], tuple[int, ...] | None]:
+    """The network's maps of the view, and the window it ran on: the window around the view's relief where the model
+    takes any size and the manifest sets a margin (`service.occupied`), else all of it (None)."""
+    cfg = model.manifest.preprocess
+    window = None
+    if model.any_size and cfg.window_margin_px is not None and view.support.found:
+        window = occupied_window(view.height_m, cfg.object_relief_m, cfg.window_margin_px)
+    if window is None:
+        return model.infer(x[None]), None
+    top, bottom, left, right = window
+    maps = model.infer(np.ascontiguousarray(x[None, :, top:bottom, left:right]))
+    return paste(maps, window, x.shape[1:]), window
+
+
 def to_frame_pixels(g: PixelGrasp, crop: Crop) -> PixelGrasp:
     """Map-pixel grasp -> frame pixels; the crop has one scale on both axes, so the angle is unchanged and widths
     scale."""
@@ -197,13 +212,16 @@ def crop_json(crop: Crop) -> dict:
             "height": crop.height, "out_width": crop.out_width, "out_height": crop.out_height}
 
 
-def encode_maps(outputs: dict[str, np.ndarray], model: LoadedModel, crop: Crop, fmt: str) -> dict:
+def encode_maps(outputs: dict[str, np.ndarray], model: LoadedModel, crop: Crop, fmt: str,
+                window: tuple[int, ...] | None) -> dict:
+    """The smoothed maps in model pixels; `window` ([top, bottom, left, right], model pixels) is where the network
+    ran, the maps being 0 outside it (None: everywhere)."""
     q, angle, width_px = smooth_maps(
         outputs["q"][0, 0], outputs["cos2"][0, 0], outputs["sin2"][0, 0], outputs["width"][0, 0],
         model.manifest.postprocess, model.manifest.preprocess.model_px_per_m,
     )
     ranges = {"q": (q, 0.0, 1.0), "angle": (angle, -np.pi / 2, np.pi / 2), "width_px": (width_px, 0.0, None)}
-    maps: dict = {"format": fmt, "crop": crop_json(crop)}
+    maps: dict = {"format": fmt, "crop": crop_json(crop), "window": None if window is None else list(window)}
     for name, (values, low, high) in ranges.items():
         if fmt == "npy":
             buf = io.BytesIO()
@@ -239,7 +257,7 @@ class GraspPipeline:
         clock.lap("decode")
         x, view = model_input(frame, model)
         clock.lap("preprocess")
-        outputs = model.infer(x[None])
+        outputs, window = infer_view(model, x, view)
         clock.lap("inference")
         m = model.manifest
         pixel, grasps = frame_grasps(outputs, model, view, frame, req.options.gripper_geometry(),
@@ -255,7 +273,7 @@ class GraspPipeline:
             "timing_ms": clock.ms,
         }
         if req.options.return_maps:
-            response["maps"] = encode_maps(outputs, model, view.crop, req.options.maps_format)
+            response["maps"] = encode_maps(outputs, model, view.crop, req.options.maps_format, window)
         if req.options.return_overlay:
             response["overlay"] = base64.b64encode(overlay_png(frame.depth_m, frame.rgb, drawn)).decode()
         return response

@@ -59,6 +59,9 @@ class PreprocessConfig:
     support_band_m: float = 0.004
     support_min_share: float = 0.2
     object_relief_m: float = 0.01  # what stands this far above the support is an object (for the view's scale)
+    # models of any input size: the network runs on the window within this many model pixels of relief
+    # (`service.occupied`); None: on the whole view
+    window_margin_px: int | None = 64
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:

@@ -261,6 +261,9 @@ class MapsOut(BaseModel):
 
     format: Literal["png", "npy"]
     crop: CropOut
+    window: list[int] | None = Field(None, description="[top, bottom, left, right] in model pixels: where the "
+                                     "network ran (around the relief, with a margin); the maps are 0 outside it. "
+                                     "null: it ran on all of them")
     q: EncodedMap
     angle: EncodedMap
     width_px: EncodedMap
