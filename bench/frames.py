@@ -81,12 +81,14 @@ def make_frame(depth_m: np.ndarray, rgb: np.ndarray, intrinsics: dict[str, float
     return BenchFrame(depth_m.astype(np.float32), rgb, intrinsics, T_base_camera, depth_png, rgb_png)
 
 
-def synthetic_frame(rng: np.random.Generator, height_m: float = 0.45) -> BenchFrame:
-    """A table `height_m` below a top-down camera with 1-3 boxes, depth noise and a few dropout blobs."""
+def synthetic_frame(rng: np.random.Generator, height_m: float = 0.45, spread: bool = False) -> BenchFrame:
+    """A table `height_m` below a top-down camera with 1-3 boxes near the frame's centre (`spread`: one near each
+    corner, so that relief spans the frame), depth noise and a few dropout blobs."""
     depth = np.full((FRAME_H, FRAME_W), height_m, np.float32)
     rgb = np.full((FRAME_H, FRAME_W, 3), 180, np.uint8)
-    for _ in range(int(rng.integers(1, 4))):
-        centre = (float(rng.uniform(200, 440)), float(rng.uniform(150, 330)))
+    corners_uv = [(u, v) for u in (80, FRAME_W - 80) for v in (70, FRAME_H - 70)]
+    for k in range(4 if spread else int(rng.integers(1, 4))):
+        centre = corners_uv[k] if spread else (float(rng.uniform(200, 440)), float(rng.uniform(150, 330)))
         size = (float(rng.uniform(20, 50)), float(rng.uniform(40, 110)))
         corners = cv2.boxPoints((centre, size, float(rng.uniform(0, 180)))).astype(np.int32)
         cv2.fillPoly(depth, [corners], float(height_m - rng.uniform(0.02, 0.06)))

@@ -1,7 +1,9 @@
 """`views`: what seeing the whole frame costs. Per-request latency and throughput of the in-process pipeline on
 640 x 480 frames at 35 / 45 / 55 / 70 cm, the whole frame at the trained scale (`view: whole`, the default) beside
 one trained-size square at its centre (`view: square`, what the service answered before), measured in one run,
-interleaved, on the model that serves the mode (an int8 variant where it does).
+interleaved, on the model that serves the mode (an int8 variant where it does). The frames hold 1-3 boxes near the
+centre, where the network runs on the window around them (`service.occupied`); `whole_spread` is the whole view of
+frames with a box near each corner, whose window is the whole view: the cost when a table is full.
 
 The whole view's input is the frame's rectangle at the trained scale (0.82 mm per model pixel), so its cost grows
 with the frame's area at that scale, i.e. with the height: the table gives each height's input (width x height in
@@ -25,7 +27,7 @@ from service.preprocess import choose_crop
 from service.registry import Registry
 
 HEIGHTS_M = (0.35, 0.45, 0.55, 0.70)
-VIEWS = ("square", "whole")
+VIEWS = ("square", "whole", "whole_spread")  # the third: the whole view of frames with boxes near every corner
 GOAL_RATIO_45 = 2.5
 
 
@@ -45,23 +47,29 @@ def run(ctx: BenchContext) -> dict:
     try:
         with ThreadPoolExecutor(settings.max_in_flight) as pool:
             for height in heights:
-                frames = [synthetic_frame(rng, height) for _ in range(max(2, args.frames // 2))]
-                bodies = {view: [f.multipart(top_k=1, view=view, mode=args.mode) for f in frames] for view in VIEWS}
+                count = max(2, args.frames // 2)
+                frames = [synthetic_frame(rng, height) for _ in range(count)]
+                spread = [synthetic_frame(rng, height, spread=True) for _ in range(count)]
+                bodies = {view: [f.multipart(top_k=1, view=view.split("_")[0], mode=args.mode)
+                                 for f in (spread if view == "whole_spread" else frames)] for view in VIEWS}
                 for view in VIEWS:  # warm-up: each input size once
                     for body, content_type in bodies[view]:
                         pipeline.run(body, content_type.encode(), time.perf_counter())
-                shapes = {view: input_shape(registry, args.mode, frames[0], view == "whole") for view in VIEWS}
+                shapes = {view: input_shape(registry, args.mode, frames[0], view != "square") for view in VIEWS}
                 rows += measure_height(pipeline, pool, bodies, shapes, height, ctx.seconds)
     finally:
         pipeline.close()
     by = {(r["height_m"], r["view"]): r for r in rows}
     ratios = {f"{h:.2f}": round(by[(h, "whole")]["p50_ms"] / by[(h, "square")]["p50_ms"], 2) for h in heights}
+    spread = {f"{h:.2f}": round(by[(h, "whole_spread")]["p50_ms"] / by[(h, "square")]["p50_ms"], 2) for h in heights}
     print(table(rows, ["height_m", "view", "model", "input_shape", "p50_ms", "p95_ms", "requests_per_s",
                        "concurrent_per_s"]))
-    result = {**ctx.common(), "rows": rows, "whole_over_square_p50": ratios, "goal_at_45cm": GOAL_RATIO_45}
+    result = {**ctx.common(), "rows": rows, "whole_over_square_p50": ratios, "spread_over_square_p50": spread,
+              "goal_at_45cm": GOAL_RATIO_45}
     if "0.45" in ratios:
         result["goal_met"] = ratios["0.45"] <= GOAL_RATIO_45
-        print(f"whole / square at 45 cm: {ratios['0.45']}x (goal <= {GOAL_RATIO_45}x)")
+        print(f"whole / square at 45 cm: {ratios['0.45']}x (goal <= {GOAL_RATIO_45}x); boxes at every corner: "
+              f"{spread['0.45']}x")
     write_result(ctx.out_dir, "views", result)
     return result
 

@@ -108,6 +108,7 @@ def test_oip_times_json_and_binary_tritonclient_requests(model_dir: Path, tmp_pa
 def test_views_times_the_whole_frame_beside_the_square_at_each_height(model_dir: Path, tmp_path: Path) -> None:
     result = run_bench("views", model_dir, tmp_path, "--heights", "0.45", "0.70")
     rows = {(r["height_m"], r["view"]): r for r in result["rows"]}
-    assert set(rows) == {(h, v) for h in (0.45, 0.70) for v in ("square", "whole")}
+    assert set(rows) == {(h, v) for h in (0.45, 0.70) for v in ("square", "whole", "whole_spread")}
     assert all(r["p50_ms"] > 0 and r["concurrent_per_s"] > 0 and r["input_px"] % 16 == 0 for r in rows.values())
-    assert set(result["whole_over_square_p50"]) == {"0.45", "0.70"} and "goal_met" in result
+    assert set(result["whole_over_square_p50"]) == set(result["spread_over_square_p50"]) == {"0.45", "0.70"}
+    assert "goal_met" in result
