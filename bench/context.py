@@ -16,7 +16,8 @@ import onnxruntime as ort
 
 from bench.frames import BenchFrame, load_frames
 from bench.model_source import ModelFiles, resolve_model, resolve_variant
-from service.preprocess import choose_crop, preprocess
+from service.occupied import view_window
+from service.preprocess import choose_crop, preprocess_view
 from service.registry import takes_any_size
 from service.settings import Settings
 
@@ -54,20 +55,31 @@ class BenchContext:
 
     @cached_property
     def inputs(self) -> list[np.ndarray]:
-        """[1, C, S, S] inputs of the frames for the measured model."""
+        """[1, C, H, W] inputs of the frames for the measured model, as a request makes it run (`inputs_for`)."""
         return self.inputs_for(self.model)
 
-    def inputs_for(self, model: ModelFiles) -> list[np.ndarray]:
-        """[1, C, H, W] inputs of the frames for any model as the service feeds them by default: the whole frame at
-        the trained scale where the network takes any size, else the input_size square (so raw rungs time the
-        network on what a request makes it run)."""
+    @cached_property
+    def square_inputs(self) -> list[np.ndarray]:
+        """[1, C, S, S] inputs of the frames at the measured model's input_size (what the Open Inference Protocol
+        route takes)."""
+        return self.inputs_for(self.model, square=True)
+
+    def inputs_for(self, model: ModelFiles, square: bool = False) -> list[np.ndarray]:
+        """[1, C, H, W] inputs of the frames for any model as the service feeds them by default: the window around
+        the relief of the whole frame at the trained scale where the network takes any size, else the input_size
+        square (so raw rungs time the network on what a request makes it run)."""
         m = model.manifest
         whole = takes_any_size(ort.InferenceSession(str(model.onnx_path), providers=["CPUExecutionProvider"]))
         out = []
         for f in self.frames:
             focal = (f.intrinsics["fx"] + f.intrinsics["fy"]) / 2
             crop = choose_crop(f.depth_m, m.preprocess, focal, whole=whole)
-            out.append(preprocess(f.depth_m, f.rgb, m.mode, m.preprocess, crop)[None])
+            x, view = preprocess_view(f.depth_m, f.rgb, m.mode, m.preprocess, crop)
+            window = view_window(m.preprocess, whole, view)
+            if window is not None:
+                top, bottom, left, right = window
+                x = np.ascontiguousarray(x[:, top:bottom, left:right])
+            out.append(x[None])
         return out
 
     def variant(self, name: str) -> ModelFiles:

@@ -49,7 +49,7 @@ def raw_latencies(ctx: BenchContext, rounds: int) -> list[float]:
     seconds = []
     for i in range(WARMUP_ROUNDS + rounds):
         t0 = time.perf_counter()
-        session.run(list(m.output_names), {m.input_name: ctx.inputs[i % len(ctx.inputs)]})
+        session.run(list(m.output_names), {m.input_name: ctx.square_inputs[i % len(ctx.square_inputs)]})
         if i >= WARMUP_ROUNDS:
             seconds.append(time.perf_counter() - t0)
     return seconds
@@ -64,7 +64,7 @@ def run(ctx: BenchContext) -> dict:
                                                       ctx.server_env()) as server:
         client = httpclient.InferenceServerClient(server.url.removeprefix("http://"), network_timeout=120.0)
         for i in range(WARMUP_ROUNDS + rounds):
-            x = ctx.inputs[i % len(ctx.inputs)]
+            x = ctx.square_inputs[i % len(ctx.square_inputs)]
             maps = {}
             for encoding, binary in ENCODINGS.items():
                 t0 = time.perf_counter()
@@ -75,7 +75,7 @@ def run(ctx: BenchContext) -> dict:
                 raise RuntimeError("JSON and binary inference returned different maps")
         client.close()
         raw = raw_latencies(ctx, rounds)
-    x = ctx.inputs[0]
+    x = ctx.square_inputs[0]
     encodings = {e: {"client": latency_summary(samples[e]), "request_bytes": request_bytes(x, outputs, binary)}
                  for e, binary in ENCODINGS.items()}
     speedup = encodings["json"]["client"]["p50_ms"] / encodings["binary"]["client"]["p50_ms"]

@@ -13,6 +13,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from service.preprocess import PreprocessConfig, View
+
 GRID_PX = 16  # the network's coarsest stride: window corners on its grid
 MIN_PART_PX = 40  # smaller pieces of relief are noise (a flying pixel at an edge), not something to grasp
 WHOLE_SHARE = 0.6  # a window holding more of the view than this runs as the whole view
@@ -36,6 +38,14 @@ def occupied_window(height_m: np.ndarray, relief_m: float, margin_px: int) -> tu
     if (bottom - top) * (right - left) > WHOLE_SHARE * rows * cols:
         return None
     return top, bottom, left, right
+
+
+def view_window(cfg: PreprocessConfig, any_size: bool, view: View) -> tuple[int, int, int, int] | None:
+    """The window the network runs on for this view: around its relief where the model takes any size and the
+    manifest sets a margin; None: the whole view."""
+    if not any_size or cfg.window_margin_px is None or not view.support.found:
+        return None
+    return occupied_window(view.height_m, cfg.object_relief_m, cfg.window_margin_px)
 
 
 def paste(outputs: dict[str, np.ndarray], window: tuple[int, int, int, int], shape: tuple[int, int]
