@@ -31,6 +31,8 @@ BENCHMARKS = {
                                        "service should use"),
     "views": ("bench.views", "the whole frame at the trained scale beside one trained-size square, at 35 / 45 / "
                              "55 / 70 cm: latency, throughput and input size"),
+    "window": ("bench.window", "the network on the window around the relief against the whole view: the same best "
+                               "grasp, Q on the relief, time"),
     "oip": ("bench.oip", "Open Inference Protocol with tritonclient: one frame as JSON and as binary tensor data, "
                          "against raw session.run"),
 }

@@ -112,3 +112,13 @@ def test_views_times_the_whole_frame_beside_the_square_at_each_height(model_dir:
     assert all(r["p50_ms"] > 0 and r["concurrent_per_s"] > 0 and r["input_px"] % 16 == 0 for r in rows.values())
     assert set(result["whole_over_square_p50"]) == set(result["spread_over_square_p50"]) == {"0.45", "0.70"}
     assert "goal_met" in result
+
+
+def test_window_compares_the_window_with_the_whole_view_on_the_shipped_model(tmp_path: Path) -> None:
+    from service.settings import DEFAULT_MODEL_DIR
+
+    result = run_bench("window", DEFAULT_MODEL_DIR, tmp_path, "--mode", "depth")
+    summary = result["summary"]
+    assert summary["frames"] == 2 and summary["windowed"] == 2  # boxes near the centre: a window each
+    assert all(0 < r["share"] < 0.6 and r["whole_ms"] > 0 and r["window_ms"] > 0 for r in result["rows"])
+    assert summary["same_best"] <= summary["windowed"] and summary["max_q_change"] >= 0
