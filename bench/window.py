@@ -1,9 +1,11 @@
 """`window`: what running the network on the window around the relief changes (`service.occupied`). For each
 frame, the network runs on the whole view and on the window; the table says how often the best grasp is the same
 (within 1 px, same validity), how far Q on the relief inside the window moved, and the time each took.
+`--margin` tries another margin than the manifest's.
 """
 from __future__ import annotations
 
+import argparse
 import json
 import time
 
@@ -13,10 +15,14 @@ from bench.context import BenchContext
 from bench.report import PressureWindow, table, write_result
 from service.body import parse_body
 from service.geometry import Pinhole, rigid_transform
-from service.occupied import paste, view_window
+from service.occupied import occupied_window, paste, view_window
 from service.pipeline import Frame, frame_grasps, model_input
 from service.preprocess import View
 from service.registry import LoadedModel, Registry
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--margin", type=int, help="window margin in model pixels (default: the manifest's)")
 
 
 def compare(model: LoadedModel, x: np.ndarray, view: View, frame: Frame, window: tuple[int, int, int, int],
@@ -57,6 +63,9 @@ def run(ctx: BenchContext) -> dict:
             frame = Frame(f.depth_m, f.rgb, camera, rigid_transform(f.T_base_camera), req)
             x, view = model_input(frame, model)
             window = view_window(model.manifest.preprocess, model.any_size, view)
+            margin = getattr(ctx.args, "margin", None)
+            if window is not None and margin is not None:
+                window = occupied_window(view.height_m, model.manifest.preprocess.object_relief_m, margin)
             row: dict = {"frame": k, "model": model.manifest.name, "view": "x".join(map(str, x.shape[:0:-1])),
                          "window": window is not None}
             if window is not None:
