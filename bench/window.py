@@ -14,6 +14,7 @@ import numpy as np
 from bench.context import BenchContext
 from bench.report import PressureWindow, table, write_result
 from service.body import parse_body
+from service.chord import MIN_CHORD_RELIEF_M
 from service.geometry import Pinhole, rigid_transform
 from service.occupied import occupied_window, paste, view_window
 from service.pipeline import Frame, frame_grasps, model_input
@@ -38,7 +39,7 @@ def compare(model: LoadedModel, x: np.ndarray, view: View, frame: Frame, window:
     gripper = frame.request.options.gripper_geometry()
     a, b = (frame_grasps(m, model, view, frame, gripper, depth_window_px)[1][0] for m in (whole, part))
     relief = np.zeros(x.shape[1:], bool)
-    inside = view.height_m[top:bottom, left:right] > model.manifest.preprocess.object_relief_m
+    inside = view.height_m[top:bottom, left:right] > MIN_CHORD_RELIEF_M
     relief[top:bottom, left:right] = inside
     dq = np.abs(part["q"][0, 0] - whole["q"][0, 0])[relief]
     same = a["valid"] == b["valid"] and abs(a["pixel"]["u"] - b["pixel"]["u"]) <= 1 and \
@@ -65,7 +66,7 @@ def run(ctx: BenchContext) -> dict:
             window = view_window(model.manifest.preprocess, model.any_size, view)
             margin = getattr(ctx.args, "margin", None)
             if window is not None and margin is not None:
-                window = occupied_window(view.height_m, model.manifest.preprocess.object_relief_m, margin)
+                window = occupied_window(view.height_m, MIN_CHORD_RELIEF_M, margin)
             row: dict = {"frame": k, "model": model.manifest.name, "view": "x".join(map(str, x.shape[:0:-1])),
                          "window": window is not None}
             if window is not None:

@@ -1,6 +1,7 @@
 """Where the network needs to look: the part of a whole view that holds relief, with a margin around it.
 
-A grasp is only ever valid with its centre on relief (`service.executable`), so the network's maps matter within
+A grasp is only ever valid with its centre on relief — 4 mm above the support, what a chord is measured on
+(`service.executable`) — so the network's maps matter within
 reach of it alone. A table with one object fills a few percent of a 640 x 480 frame; running the network on the
 window around what stands on the support, rather than on the whole view, costs what the window's pixels cost. The
 window's corners lie on the network's 16 px grid, so every feature inside it is computed on the same pixels as in
@@ -13,6 +14,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from service.chord import MIN_CHORD_RELIEF_M
 from service.preprocess import PreprocessConfig, View
 
 GRID_PX = 16  # the network's coarsest stride: window corners on its grid
@@ -45,7 +47,7 @@ def view_window(cfg: PreprocessConfig, any_size: bool, view: View) -> tuple[int,
     manifest sets a margin; None: the whole view."""
     if not any_size or cfg.window_margin_px is None or not view.support.found:
         return None
-    return occupied_window(view.height_m, cfg.object_relief_m, cfg.window_margin_px)
+    return occupied_window(view.height_m, MIN_CHORD_RELIEF_M, cfg.window_margin_px)
 
 
 def paste(outputs: dict[str, np.ndarray], window: tuple[int, int, int, int], shape: tuple[int, int]

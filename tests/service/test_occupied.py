@@ -12,7 +12,7 @@ import pytest
 
 from service.body import parse_body
 from service.geometry import Pinhole, rigid_transform
-from service.occupied import GRID_PX, occupied_window, paste
+from service.occupied import GRID_PX, occupied_window, paste, view_window
 from service.pipeline import Frame, frame_grasps, infer_view, model_input
 from service.registry import Registry
 from service.settings import DEFAULT_MODEL_DIR, Settings
@@ -27,6 +27,21 @@ def test_the_window_holds_the_relief_and_its_margin_on_the_grid():
     assert all(a % GRID_PX == 0 for a in (top, bottom, left, right))
     assert top <= 200 - 64 and bottom >= 260 + 64 and left <= 300 - 64 and right >= 340 + 64
     assert bottom - top < 260 - 200 + 2 * 64 + 2 * GRID_PX and right - left < 40 + 2 * 64 + 2 * GRID_PX
+
+
+def test_a_flat_object_a_chord_can_be_measured_on_is_inside_the_window(registry):
+    """A 6 mm high object is relief a grasp is valid on (over 4 mm), though under the view's 1 cm object level."""
+    model = registry.models["ugnet_depth"]
+    T = camera_pose((0.5, 0.0, 0.0), 0.70)
+    flat, tall = Box(0.5, 0.0, 0.01, 0.05, 0.006), Box(0.5 - 0.25, 0.0, 0.04, 0.04, 0.04)
+    depth = render_depth(Scene([flat, tall]), T)
+    body = {"depth": {"data": "", "encoding": "png"}, "intrinsics": INTRINSICS, "options": {"model": "ugnet_depth"}}
+    req = parse_body(json.dumps(body).encode(), b"application/json")
+    frame = Frame(depth, None, Pinhole(FX, FY, CX, CY, WIDTH, HEIGHT), rigid_transform(T.tolist()), req)
+    _, view = model_input(frame, model)
+    top, bottom, left, right = view_window(model.manifest.preprocess, True, view)
+    row, col = (np.array(view.height_m.shape) - 1) / 2  # the flat box stands at the view's centre
+    assert top < row < bottom and left < col < right
 
 
 def test_no_window_without_relief_or_where_relief_spreads_over_the_view():
