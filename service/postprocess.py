@@ -173,6 +173,7 @@ def find_peaks(q: np.ndarray, top_k: int, min_quality: float, nms_radius_px: int
     return kept
 
 
+WALL_EDGE = np.ones((7, 7), np.uint8)  # a wall's mask, grown 3 px over its ragged edge, is left out of peak picking
 PEAK_POOL = 64  # the peaks a request's grasps are drawn from, best first (invalid ones and a quality floor skip some)
 
 
@@ -206,13 +207,18 @@ def candidates(
     """
     q = np.asarray(q, dtype=np.float32)
     sigma = cfg.q_sigma if cfg.select_sigma is None else cfg.select_sigma
-    ranked = _blur(q, sigma)
     unit = width_unit(cfg, px_per_m)
     walls = None
     if view is not None:
         height_m = view.height_m
         if cfg.measure_width and view.support.found and px_per_m is not None:
             walls = wall_mask(view.height_m, view.in_frame, gripper.max_opening_m * px_per_m)
+    # a wall is never graspable: the long rims of a bin would otherwise fill the pool with peaks ahead of the
+    # objects in it, so their Q is left out of what peaks are picked on (quality is still read on q)
+    picked = q
+    if walls is not None and walls.any():
+        picked = np.where(cv2.dilate(walls.astype(np.uint8), WALL_EDGE) > 0, np.float32(0), q)
+    ranked = _blur(picked, sigma)
     for r, c in find_peaks(ranked, pool, -np.inf, cfg.nms_radius_px):
         quality = cfg.quality(ranked[r, c] if cfg.select_sigma is None else _smoothed_at(q, r, c, cfg.q_sigma))
         if quality < min_quality:

@@ -67,3 +67,32 @@ def test_the_frame_s_padding_is_where_the_view_ends():
     padded[6:ROWS - 6, 6:COLS - 6] = True
     assert wall_mask(h, padded, SPAN_PX)[:, 445].any()
     assert not wall_mask(h, FRAME, SPAN_PX).any()
+
+
+def test_a_bin_s_rims_never_crowd_the_object_out_of_the_peaks():
+    """Q high all along a bin's rims (as the network rates them) and lower on the box inside: the rims' peaks alone
+    outnumber the pool of peaks a request looks at, yet the box is among the grasps, and no rim is."""
+    import json
+    from pathlib import Path
+
+    from service.postprocess import PostprocessConfig, candidates
+    from service.preprocess import PreprocessConfig, choose_crop, depth_view
+    from service.settings import DEFAULT_MODEL_DIR
+    from tests.real_scenes import FX, FY, Box, Scene, camera_pose, render_depth
+
+    manifest = json.loads((Path(DEFAULT_MODEL_DIR) / "ugnet_depth.json").read_text())
+    cfg, post = PreprocessConfig.from_dict(manifest["preprocess"]), PostprocessConfig.from_dict(manifest["postprocess"])
+    walls = [Box(0.345, 0.0, 0.01, 0.36, 0.10), Box(0.655, 0.0, 0.01, 0.36, 0.10),
+             Box(0.5, -0.175, 0.32, 0.01, 0.10), Box(0.5, 0.175, 0.32, 0.01, 0.10)]
+    depth = render_depth(Scene([Box(0.5, 0.0)], walls=walls), camera_pose((0.5, 0.0, 0.0), 0.50))
+    crop = choose_crop(depth, cfg, (FX + FY) / 2, whole=True)
+    _, view = depth_view(depth, crop, cfg)
+    rims = view.height_m > 0.09
+    box = (view.height_m > 0.02) & (view.height_m < 0.04)
+    rows, cols = np.mgrid[: rims.shape[0], : rims.shape[1]]
+    ripple = 0.9 + 0.1 * np.sin(2 * np.pi * (rows + cols) / 22)  # a peak every few centimetres along the rims
+    q = np.where(rims, ripple, np.where(box, 0.6, 0.0)).astype(np.float32)
+    zeros = np.zeros_like(q)
+    found = list(candidates(q, np.ones_like(q), zeros, zeros + 0.3, post, px_per_m=cfg.model_px_per_m, view=view))
+    valid = [g for g in found if g.reason is None]
+    assert valid and all(box[int(round(g.v)), int(round(g.u))] for g in valid)
