@@ -5,8 +5,8 @@ A bin's rim, seen from above, is a closed 1-2 cm chord standing well above the b
 network rates as a good grasp — yet no robot lifts a bin by its rim. Two signs tell such relief from an object,
 read in the model's view (heights above the support, model pixels):
 
-- it encloses support wider than the gripper opens: a container the hand cannot span (a mug's rim encloses less,
-  and stays an object);
+- it encloses support wider than twice the gripper's opening: a container more than a hand lifts by its rim (a
+  mug's rim, or a ring a little wider than the hand opens, encloses less and stays an object);
 - it runs out of what was seen at two separate places (the view's edge, the frame's edge): a wall crossing the
   view, a bin's corner. An object cut by the view's edge leaves it once.
 
@@ -23,19 +23,21 @@ import numpy as np
 RELIEF_M = 0.01  # what stands this far above the support is relief (the walls' rule reads no lower)
 BORDER_PX = 4  # what lies this close to the view's or the frame's edge runs out of what was seen (the frame's
 # last pixels blur into its padding)
+ENCLOSING_SPANS = 2.0  # a hole wider than this many gripper openings makes its part a container's wall
 SAME_EXIT_PX = 12  # two places a part leaves the view, closer than this along the edge, are one place
 
 
 def wall_mask(height_m: np.ndarray, in_frame: np.ndarray, span_px: float) -> np.ndarray:
-    """Map pixels on a wall (module docstring): parts of the relief that enclose support wider than `span_px` (the
-    gripper's largest opening in model pixels) or leave what was seen (`in_frame`: not padding) at two places."""
+    """Map pixels on a wall (module docstring): parts of the relief that enclose support wider than ENCLOSING_SPANS
+    times `span_px` (the gripper's largest opening in model pixels) or leave what was seen (`in_frame`: not
+    padding) at two places."""
     relief = height_m > RELIEF_M
     parts = relief.astype(np.uint8)  # a part: a connected piece of relief
     count, labels = cv2.connectedComponents(parts, connectivity=8)
     if count <= 1:
         return np.zeros_like(relief)
     walls = np.zeros(count, bool)
-    walls[_enclosing(parts, labels, span_px)] = True
+    walls[_enclosing(parts, labels, ENCLOSING_SPANS * span_px)] = True
     walls[_leaving_twice(labels, in_frame)] = True
     walls[0] = False
     return walls[labels]

@@ -1,5 +1,6 @@
-"""The walls' rule on height maps drawn by hand (model pixels of 1 mm): what encloses more than the hand spans or
-runs out of the view twice is a wall; a mug's rim and a box cut by the view's edge are not."""
+"""The walls' rule on height maps drawn by hand (model pixels of 1 mm): what encloses more than twice the hand's
+span or runs out of the view twice is a wall; a mug's rim, a ring a hand can lift by a side and a box cut by the
+view's edge are not."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ def ring(heights: np.ndarray, top: int, left: int, size: int, thick: int, height
     heights[top + thick:top + size - thick, left + thick:left + size - thick] = 0.0
 
 
-def test_a_bin_enclosing_more_than_the_hand_spans_is_a_wall_and_what_lies_in_it_is_not():
+def test_a_bin_enclosing_more_than_twice_the_hand_s_span_is_a_wall_and_what_lies_in_it_is_not():
     h = np.zeros((ROWS, COLS), np.float32)
     ring(h, 50, 100, 300, 12, 0.10)
     h[180:220, 230:330] = 0.03
@@ -26,9 +27,10 @@ def test_a_bin_enclosing_more_than_the_hand_spans_is_a_wall_and_what_lies_in_it_
     assert not walls[200, 280].any()
 
 
-def test_a_mug_s_rim_enclosing_less_than_the_hand_spans_is_an_object():
+def test_a_mug_s_rim_and_a_ring_a_little_wider_than_the_hand_opens_are_objects():
     h = np.zeros((ROWS, COLS), np.float32)
-    ring(h, 150, 200, 70, 5, 0.09)
+    ring(h, 150, 50, 70, 5, 0.09)  # a mug: 6 cm inside
+    ring(h, 150, 250, 110, 10, 0.03)  # a flat square ring: 9 cm inside, more than the hand spans, liftable by a side
     assert not wall_mask(h, FRAME, SPAN_PX).any()
 
 
