@@ -16,7 +16,7 @@ import onnxruntime as ort
 
 from bench.frames import BenchFrame, load_frames
 from bench.model_source import ModelFiles, resolve_model, resolve_variant
-from service.occupied import view_window
+from service.occupied import view_window, window_input
 from service.preprocess import choose_crop, preprocess_view
 from service.registry import takes_any_size
 from service.settings import Settings
@@ -75,11 +75,7 @@ class BenchContext:
             focal = (f.intrinsics["fx"] + f.intrinsics["fy"]) / 2
             crop = choose_crop(f.depth_m, m.preprocess, focal, whole=whole)
             x, view = preprocess_view(f.depth_m, f.rgb, m.mode, m.preprocess, crop)
-            window = view_window(m.preprocess, whole, view)
-            if window is not None:
-                top, bottom, left, right = window
-                x = np.ascontiguousarray(x[:, top:bottom, left:right])
-            out.append(x[None])
+            out.append(window_input(x, view_window(m.preprocess, whole, view)))
         return out
 
     def variant(self, name: str) -> ModelFiles:

@@ -16,7 +16,7 @@ from bench.report import PressureWindow, table, write_result
 from service.body import parse_body
 from service.chord import MIN_CHORD_RELIEF_M
 from service.geometry import Pinhole, rigid_transform
-from service.occupied import occupied_window, paste, view_window
+from service.occupied import infer_window, occupied_window, view_window
 from service.pipeline import Frame, frame_grasps, model_input
 from service.preprocess import View
 from service.registry import LoadedModel, Registry
@@ -34,7 +34,7 @@ def compare(model: LoadedModel, x: np.ndarray, view: View, frame: Frame, window:
     whole = model.infer(x[None])
     whole_ms = (time.perf_counter() - t) * 1e3
     t = time.perf_counter()
-    part = paste(model.infer(np.ascontiguousarray(x[None, :, top:bottom, left:right])), window, x.shape[1:])
+    part = infer_window(model.infer, x, window)
     part_ms = (time.perf_counter() - t) * 1e3
     gripper = frame.request.options.gripper_geometry()
     a, b = (frame_grasps(m, model, view, frame, gripper, depth_window_px)[1][0] for m in (whole, part))

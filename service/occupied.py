@@ -11,6 +11,8 @@ instead of bare support), and the margin keeps the relief well inside it. Outsid
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import cv2
 import numpy as np
 
@@ -50,13 +52,25 @@ def view_window(cfg: PreprocessConfig, any_size: bool, view: View) -> tuple[int,
     return occupied_window(view.height_m, MIN_CHORD_RELIEF_M, cfg.window_margin_px)
 
 
-def paste(outputs: dict[str, np.ndarray], window: tuple[int, int, int, int], shape: tuple[int, int]
-          ) -> dict[str, np.ndarray]:
-    """The window's maps [1, 1, h, w] placed in zero maps of the whole view's `shape`."""
+def window_input(x: np.ndarray, window: tuple[int, int, int, int] | None) -> np.ndarray:
+    """The network's [1, C, h, w] input for `window` of the view's [C, H, W] input (None: all of it)."""
+    if window is None:
+        return x[None]
+    top, bottom, left, right = window
+    return np.ascontiguousarray(x[None, :, top:bottom, left:right])
+
+
+def infer_window(infer: Callable[[np.ndarray], dict[str, np.ndarray]], x: np.ndarray,
+                 window: tuple[int, int, int, int] | None) -> dict[str, np.ndarray]:
+    """The whole view's maps [1, 1, H, W] from the network run on `window` alone (None: on all of it); zero outside
+    the window."""
+    outputs = infer(window_input(x, window))
+    if window is None:
+        return outputs
     top, bottom, left, right = window
     whole = {}
     for name, values in outputs.items():
-        full = np.zeros((*values.shape[:2], *shape), values.dtype)
+        full = np.zeros((*values.shape[:2], *x.shape[1:]), values.dtype)
         full[..., top:bottom, left:right] = values
         whole[name] = full
     return whole

@@ -24,7 +24,7 @@ from service.errors import invalid
 from service.geometry import Pinhole, centre_depth, rigid_transform, to_robot, validity, with_frame_width
 from service.gripper import Gripper
 from service.metrics import Metrics
-from service.occupied import paste, view_window
+from service.occupied import infer_window, view_window
 from service.overlay import overlay_png
 from service.plausible import check_depth_range, check_principal_point, check_support_height, check_translation
 from service.postprocess import PEAK_POOL, PixelGrasp, candidates, smooth_maps
@@ -127,11 +127,7 @@ def model_input(frame: Frame, model: LoadedModel) -> tuple[np.ndarray, View]:
 def infer_view(model: LoadedModel, x: np.ndarray, view: View) -> tuple[dict[str, np.ndarray], tuple[int, ...] | None]:
     """The network's maps of the view, and the window it ran on (`service.occupied.view_window`; None: all of it)."""
     window = view_window(model.manifest.preprocess, model.any_size, view)
-    if window is None:
-        return model.infer(x[None]), None
-    top, bottom, left, right = window
-    maps = model.infer(np.ascontiguousarray(x[None, :, top:bottom, left:right]))
-    return paste(maps, window, x.shape[1:]), window
+    return infer_window(model.infer, x, window), window
 
 
 def to_frame_pixels(g: PixelGrasp, crop: Crop) -> PixelGrasp:

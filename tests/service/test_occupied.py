@@ -12,7 +12,7 @@ import pytest
 
 from service.body import parse_body
 from service.geometry import Pinhole, rigid_transform
-from service.occupied import GRID_PX, occupied_window, paste, view_window
+from service.occupied import GRID_PX, infer_window, occupied_window, view_window
 from service.pipeline import Frame, frame_grasps, infer_view, model_input
 from service.registry import Registry
 from service.settings import DEFAULT_MODEL_DIR, Settings
@@ -51,10 +51,19 @@ def test_no_window_without_relief_or_where_relief_spreads_over_the_view():
     assert occupied_window(h, 0.01, 64) is None
 
 
-def test_paste_puts_the_window_s_maps_in_zero_maps_of_the_view():
-    maps = paste({"q": np.ones((1, 1, 32, 48), np.float32)}, (16, 48, 32, 80), (96, 128))
+def test_the_network_sees_only_the_window_and_its_maps_land_in_zero_maps_of_the_view():
+    x = np.random.default_rng(0).random((4, 96, 128), np.float32)
+    seen = []
+
+    def infer(batch: np.ndarray) -> dict[str, np.ndarray]:
+        seen.append(batch)
+        return {"q": np.ones((1, 1, *batch.shape[2:]), np.float32)}
+    maps = infer_window(infer, x, (16, 48, 32, 80))
+    assert seen[0].shape == (1, 4, 32, 48) and seen[0].flags.c_contiguous
+    assert np.array_equal(seen[0][0], x[:, 16:48, 32:80])
     assert maps["q"].shape == (1, 1, 96, 128) and maps["q"].sum() == 32 * 48
     assert maps["q"][0, 0, 16:48, 32:80].all()
+    assert infer_window(infer, x, None)["q"].shape == (1, 1, 96, 128) and seen[1].shape == (1, 4, 96, 128)
 
 
 @pytest.fixture(scope="module")
