@@ -8,6 +8,8 @@ compute goes to the objects rather than to bare table.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 import torch
 from torch.utils.data import Dataset
@@ -19,20 +21,18 @@ from service.postprocess import PostprocessConfig
 from service.preprocess import Crop, PreprocessConfig
 
 
+@dataclass(eq=False)
 class GraspDataset(Dataset):
-    def __init__(self, samples: list[GraspSample], mode: str, cfg: PreprocessConfig, post: PostprocessConfig,
-                 augment: AugmentConfig | None = None, seed: int = 0, unlabelled_weight: float = 1.0,
-                 train_crop: int = 0, q_target: str = "any") -> None:
-        self.samples = samples
-        self.mode = mode
-        self.cfg = cfg
-        self.post = post
-        self.unlabelled_weight = unlabelled_weight
-        self.q_target = q_target
-        self.train_crop = train_crop
-        self.augment = augment
-        self.seed = seed
-        self.epoch = 0
+    samples: list[GraspSample]
+    mode: str
+    cfg: PreprocessConfig
+    post: PostprocessConfig
+    augment: AugmentConfig | None = None
+    seed: int = 0
+    unlabelled_weight: float = 1.0
+    train_crop: int = 0
+    q_target: str = "any"
+    epoch: int = field(default=0, init=False)
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
