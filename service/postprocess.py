@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
-from service.chord import measure_chord
+from service.chord import MIN_CHORD_RELIEF_M, measure_chord
 from service.executable import view_reason
 from service.gripper import DEFAULT as DEFAULT_GRIPPER
 from service.gripper import Gripper
@@ -195,12 +195,13 @@ def candidates(
 
     Grasps are the peaks of Q smoothed with `select_sigma` (where set; else `q_sigma`): a wider Gaussian prefers the
     middle of a region of good grasps, which tolerates the robot's position error, to a lone spike at an object's
-    corner; `ranking` is that smoothed Q and orders them. Quality is Q smoothed with `q_sigma` there, read through
-    the calibration where the manifest has one (`PostprocessConfig.quality`), in [0, 1]; `min_quality` applies to
-    it. Metric models need `px_per_m` (`PreprocessConfig.model_px_per_m`) for the width in model pixels at the
-    reference depth; with `cfg.measure_width` they also need the heights above the support to measure the chord in:
-    the `view` (serving: unclipped, with what was seen, and each grasp's `reason` from `service.executable`) or
-    `height_m` (evaluation: the input's relief).
+    corner; `ranking` is that smoothed Q and orders them. Where none of those peaks gives a valid grasp, the peaks
+    of Q itself on the relief follow (`_peaks_on_relief`), in their own order. Quality is Q smoothed with `q_sigma`
+    there, read through the calibration where the manifest has one (`PostprocessConfig.quality`), in [0, 1];
+    `min_quality` applies to it. Metric models need `px_per_m` (`PreprocessConfig.model_px_per_m`) for the width in
+    model pixels at the reference depth; with `cfg.measure_width` they also need the heights above the support to
+    measure the chord in: the `view` (serving: unclipped, with what was seen, and each grasp's `reason` from
+    `service.executable`) or `height_m` (evaluation: the input's relief).
 
     Only the map the peaks are found on is smoothed as a whole; quality, angle and width are smoothed at the peaks
     alone, which gives the values `smooth_maps` would hold there at a fraction of the cost.
@@ -219,7 +220,14 @@ def candidates(
     if walls is not None and walls.any():
         picked = np.where(cv2.dilate(walls.astype(np.uint8), WALL_EDGE) > 0, np.float32(0), q)
     ranked = _blur(picked, sigma)
-    for r, c in find_peaks(ranked, pool, -np.inf, cfg.nms_radius_px):
+    primary = find_peaks(ranked, pool, -np.inf, cfg.nms_radius_px)
+    found_valid = False
+
+    def more_where_none_was_valid() -> Iterator[tuple[int, int]]:
+        if not found_valid:
+            yield from _peaks_on_relief(picked, height_m, primary, cfg, pool)
+
+    for r, c in itertools.chain(primary, more_where_none_was_valid()):
         quality = cfg.quality(ranked[r, c] if cfg.select_sigma is None else _smoothed_at(q, r, c, cfg.q_sigma))
         if quality < min_quality:
             continue
@@ -247,8 +255,26 @@ def candidates(
             reason = view_reason(view, u, v, float(angle), chord, gripper, px_per_m, walls)
         elif view is not None and not view.support.found:
             reason = "no_support"
+        found_valid = found_valid or (reason is None and view is not None)
         yield PixelGrasp(u=u, v=v, angle=float(angle), width_px=width_px, quality=quality, width_m=width_m,
                          ranking=float(ranked[r, c]), reason=reason, end_depths_m=end_depths)
+
+
+def _peaks_on_relief(q: np.ndarray, height_m: np.ndarray | None, primary: list[tuple[int, int]],
+                     cfg: PostprocessConfig, pool: int) -> Iterator[tuple[int, int]]:
+    """More candidates, for when no peak of the selection map gave a valid grasp: the peaks of Q at the quality's
+    own smoothing (`q_sigma`) on relief above MIN_CHORD_RELIEF_M (nowhere else can a grasp be valid), best first,
+    none within `nms_radius_px` of a peak already tried. A heap seen from afar holds only a few peaks of the widely
+    smoothed map, and where the fingers of every one of them would land on a neighbour, the heap's other grasps lie
+    between them. Where a valid grasp was found they are not looked for: their sharper peaks sit on edges and
+    corners more often, which only a heap with nothing better should pay for."""
+    if height_m is None:
+        return
+    fine = np.where(height_m > MIN_CHORD_RELIEF_M, _blur(q, cfg.q_sigma), np.float32(-1))
+    r2 = cfg.nms_radius_px**2
+    for r, c in find_peaks(fine, pool, 0.0, cfg.nms_radius_px):
+        if all((r - pr) ** 2 + (c - pc) ** 2 > r2 for pr, pc in primary):
+            yield r, c
 
 
 def chord_end_depths(depth_m: np.ndarray, u: float, v: float, angle: float, width_px: float) -> tuple[float, float]:

@@ -205,7 +205,8 @@ class GraspOut(BaseModel):
     quality: float = Field(description="probability that the grasp holds (calibrated Q at the grasp)")
     ranking: float | None = Field(
         None, description="what the grasps are ordered by (valid ones first): Q smoothed over the neighbourhood, "
-        "which prefers the middle of a region of good grasps")
+        "which prefers the middle of a region of good grasps; where no peak of it is valid (a heap seen from afar), "
+        "grasps found on the peaks of Q itself follow those peaks")
     valid: bool = Field(description="a robot can execute it (see reason when not)")
     reason: str | None = Field(
         None, description="why the grasp is invalid: no_support (no surface found under the scene), no_object (bare "
