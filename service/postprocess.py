@@ -224,8 +224,8 @@ def candidates(
     found_valid = False
 
     def more_where_none_was_valid() -> Iterator[tuple[int, int]]:
-        if not found_valid:
-            yield from _peaks_on_relief(picked, height_m, primary, cfg, pool)
+        if view is not None and not found_valid:  # validity is the view's: evaluation never looks further
+            yield from _peaks_on_relief(picked, view.height_m, primary, cfg, pool)
 
     for r, c in itertools.chain(primary, more_where_none_was_valid()):
         quality = cfg.quality(ranked[r, c] if cfg.select_sigma is None else _smoothed_at(q, r, c, cfg.q_sigma))
@@ -255,12 +255,12 @@ def candidates(
             reason = view_reason(view, u, v, float(angle), chord, gripper, px_per_m, walls)
         elif view is not None and not view.support.found:
             reason = "no_support"
-        found_valid = found_valid or (reason is None and view is not None)
+        found_valid = found_valid or reason is None
         yield PixelGrasp(u=u, v=v, angle=float(angle), width_px=width_px, quality=quality, width_m=width_m,
                          ranking=float(ranked[r, c]), reason=reason, end_depths_m=end_depths)
 
 
-def _peaks_on_relief(q: np.ndarray, height_m: np.ndarray | None, primary: list[tuple[int, int]],
+def _peaks_on_relief(q: np.ndarray, height_m: np.ndarray, primary: list[tuple[int, int]],
                      cfg: PostprocessConfig, pool: int) -> Iterator[tuple[int, int]]:
     """More candidates, for when no peak of the selection map gave a valid grasp: the peaks of Q at the quality's
     own smoothing (`q_sigma`) on relief above MIN_CHORD_RELIEF_M (nowhere else can a grasp be valid), best first,
@@ -268,8 +268,6 @@ def _peaks_on_relief(q: np.ndarray, height_m: np.ndarray | None, primary: list[t
     smoothed map, and where the fingers of every one of them would land on a neighbour, the heap's other grasps lie
     between them. Where a valid grasp was found they are not looked for: their sharper peaks sit on edges and
     corners more often, which only a heap with nothing better should pay for."""
-    if height_m is None:
-        return
     fine = np.where(height_m > MIN_CHORD_RELIEF_M, _blur(q, cfg.q_sigma), np.float32(-1))
     r2 = cfg.nms_radius_px**2
     for r, c in find_peaks(fine, pool, 0.0, cfg.nms_radius_px):
