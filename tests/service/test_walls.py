@@ -6,7 +6,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from service.manifest import Manifest
+from service.postprocess import candidates
+from service.preprocess import choose_crop, depth_view
+from service.settings import DEFAULT_MODEL_DIR
 from service.walls import wall_mask
+from tests.real_scenes import FX, FY, Box, Scene, camera_pose, render_depth
 
 ROWS, COLS = 400, 500
 SPAN_PX = 80.0  # an 8 cm opening at 1 mm per pixel
@@ -74,16 +79,8 @@ def test_the_frame_s_padding_is_where_the_view_ends():
 def test_a_bin_s_rims_never_crowd_the_object_out_of_the_peaks():
     """Q high all along a bin's rims (as the network rates them) and lower on the box inside: the rims' peaks alone
     outnumber the pool of peaks a request looks at, yet the box is among the grasps, and no rim is."""
-    import json
-    from pathlib import Path
-
-    from service.postprocess import PostprocessConfig, candidates
-    from service.preprocess import PreprocessConfig, choose_crop, depth_view
-    from service.settings import DEFAULT_MODEL_DIR
-    from tests.real_scenes import FX, FY, Box, Scene, camera_pose, render_depth
-
-    manifest = json.loads((Path(DEFAULT_MODEL_DIR) / "ugnet_depth.json").read_text())
-    cfg, post = PreprocessConfig.from_dict(manifest["preprocess"]), PostprocessConfig.from_dict(manifest["postprocess"])
+    manifest = Manifest.load(DEFAULT_MODEL_DIR / "ugnet_depth.json")
+    cfg, post = manifest.preprocess, manifest.postprocess
     walls = [Box(0.345, 0.0, 0.01, 0.36, 0.10), Box(0.655, 0.0, 0.01, 0.36, 0.10),
              Box(0.5, -0.175, 0.32, 0.01, 0.10), Box(0.5, 0.175, 0.32, 0.01, 0.10)]
     depth = render_depth(Scene([Box(0.5, 0.0)], walls=walls), camera_pose((0.5, 0.0, 0.0), 0.50))
