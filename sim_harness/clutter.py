@@ -6,7 +6,10 @@ centre, ask the planner for a top-down grasp, execute it with the robot and remo
 capture-predict loop, the robot's execution and the success rule are the trials' (`trials.TrialRunner`): the best
 of the top grasps that is valid and reachable, re-predicted on fresh frames at most `--max-predictions` times,
 success = the gripper is not completely closed at home, here also with an object lifted. A round ends when the
-table is empty, when no valid grasp comes back, or after two failed grasps in a row (VGN's rule).
+table is empty, when no valid grasp comes back, or after two failed grasps in a row (VGN's rule). Unlike VGN's
+planner, which has no memory, the round remembers where its grasps failed and takes a grasp centred within
+`--avoid-failed` of one only when no other is executable (a failed grasp mostly leaves the scene as it was, and
+the same frame gives the same grasp again); `--avoid-failed 0` plans as VGN does.
 
 Rates are fractions in [0, 1] with Wilson 95 % intervals: `success_rate` = successful grasps / executed grasps
 (a round's refusal is not a grasp: it ends the round and is counted apart), `percent_cleared` = objects removed by
@@ -68,6 +71,7 @@ class ClutterConfig:
     heights_m: tuple[float, ...] = (0.55,)
     max_consecutive_failures: int = 2  # VGN's rule: two failed grasps in a row end the round
     lifted_m: float = 0.05  # an object this much higher after the grasp than before it was lifted
+    avoid_failed_m: float = 0.02  # later grasps centred this near a failed one are taken only if nothing else is
     trial: TrialConfig = TrialConfig()  # mode, robot, seed, top-k, re-predictions, motion: as the trials
     layout: ClutterSceneConfig = ClutterSceneConfig()
 
@@ -310,11 +314,13 @@ class ClutterRunner:
         tally = RoundTally(len(table.objects), cfg.max_consecutive_failures)
         key = round_key(cfg, height_m, index)
         lines: list[dict[str, Any]] = []
+        failed: list[Grasp] = []
         while tally.stop is None:
             started = time.perf_counter()
             on_table = [o.spec.object_id for o in table.objects]
             topmost = max(table.objects, key=lambda o: float(physics.aabb(o.body)[1][2]))  # the oracle's pick
-            result, accepted, rejected = trials.predict(robot, topmost.body, T_world_camera, table_z, rng)
+            result, accepted, rejected = trials.predict(robot, topmost.body, T_world_camera, table_z, rng,
+                                                        avoid=failed, avoid_m=cfg.avoid_failed_m)
             line: dict[str, Any] = {
                 "round": key, "index": index, "height_m": height_m, "attempt": len(lines), "scene": cfg.scene,
                 "mode": cfg.trial.mode, "robot": cfg.trial.robot, "seed": [cfg.trial.seed, index],
@@ -339,6 +345,8 @@ class ClutterRunner:
                 line.update(self._attempt(robot, accepted, table_z, table))
                 tally.grasped(line["success"], len(line["removed"]), len(line["lost"]))
                 assert tally.remaining == len(table.objects), (tally, line)
+                if not line["success"]:
+                    failed.append(accepted[0])
                 if not line["success"] and self.failure_dir is not None:
                     g, frame, _ = accepted
                     name = f"{key}_a{line['attempt']:02d}.png"
@@ -429,6 +437,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="frames to try per grasp while the grasp is invalid or unreachable (default 3)")
     parser.add_argument("--top-k", type=int, default=5,
                         help="grasps asked per frame; the best valid, reachable one is executed (default 5)")
+    parser.add_argument("--avoid-failed", type=float, default=0.02, metavar="METRES",
+                        help="after a failed grasp, pass over grasps centred within this distance of it while "
+                             "another is executable (default 0.02; 0: plan without memory of failures, as VGN)")
     parser.add_argument("--out", type=Path, required=True,
                         help="output folder: rounds.jsonl, summary.json, clutter.png, failures/; re-running resumes")
     parser.add_argument("--wire", choices=("multipart", "json"), default="multipart", help="request encoding")
@@ -441,7 +452,7 @@ def run(args: argparse.Namespace) -> int:
     trial = TrialConfig(heights_m=tuple(args.heights), mode=args.mode, robot=args.robot, seed=args.seed,
                         max_predictions=args.max_predictions, top_k=args.top_k)
     cfg = ClutterConfig(scene=args.scene, objects_per_round=args.objects_per_round, rounds=args.rounds,
-                        heights_m=tuple(args.heights), trial=trial)
+                        heights_m=tuple(args.heights), avoid_failed_m=args.avoid_failed, trial=trial)
     specs = object_set(args.objects, args.resize)
     args.out.mkdir(parents=True, exist_ok=True)
     with ExitStack() as stack:
@@ -452,6 +463,7 @@ def run(args: argparse.Namespace) -> int:
               "heights_m": list(cfg.heights_m), "mode": trial.mode, "robot": trial.robot, "seed": trial.seed,
               "top_k": trial.top_k, "max_predictions": trial.max_predictions,
               "max_consecutive_failures": cfg.max_consecutive_failures, "lifted_m": cfg.lifted_m,
+              "avoid_failed_m": cfg.avoid_failed_m,
               "layout": asdict(cfg.layout), "objects": args.objects,
               "resize_m": args.resize, "planner": planner_name(args)}
     summary = summarise(lines, config, cfg.max_consecutive_failures)

@@ -32,7 +32,7 @@ class ClutterSceneConfig:
     box_wall_m: float = 0.01
     drop_clearance_m: float = 0.05  # pile: each object starts this far above the heap's top
     box_lift_s: float = 1.0  # pile: the box rises by its height plus 5 cm in this time, then is removed
-    packed_half_m: float = 0.07  # packed: object centres within this square
+    packed_half_m: float = 0.07  # packed: object centres within this square first, then anywhere in the workspace
     packed_gap_m: float = 0.004  # packed: footprints (axis-aligned boxes) at least this far apart
     packed_tries: int = 40  # packed: positions tried per object before another object is drawn
     scene: SceneConfig = SceneConfig()
@@ -94,7 +94,9 @@ def _footprint(physics: Physics, body: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _packed(physics: Physics, loader: ObjectLoader, pool: Sequence[ObjectSpec], count: int,
             rng: np.random.Generator, texture_ids: list[int], cfg: ClutterSceneConfig) -> list[LoadedObject]:
-    """Upright (each file's own up), random yaw, footprints apart; an object that finds no room is dropped."""
+    """Upright (each file's own up), random yaw, footprints apart; centres drawn in the packed square first (VGN's
+    dense middle), then, for an object that found no room there, anywhere its footprint stays in the workspace (large
+    objects: five of them do not fit in the square); an object that finds no room at all is dropped."""
     objects: list[LoadedObject] = []
     footprints: list[tuple[np.ndarray, np.ndarray]] = []
     for _ in range(4 * count):  # draws, so that a set of large objects still ends
@@ -107,8 +109,10 @@ def _packed(physics: Physics, loader: ObjectLoader, pool: Sequence[ObjectSpec], 
             continue
         lo, hi = physics.aabb(obj.body)
         half, offset = (hi[:2] - lo[:2]) / 2, (hi[:2] + lo[:2]) / 2  # footprint about the body origin
-        for _ in range(cfg.packed_tries):
-            centre = rng.uniform(-cfg.packed_half_m, cfg.packed_half_m, 2)
+        spread = np.maximum(cfg.workspace_half_m - half, cfg.packed_half_m)
+        for attempt in range(2 * cfg.packed_tries):
+            bound = cfg.packed_half_m if attempt < cfg.packed_tries else spread
+            centre = rng.uniform(-bound, bound, 2)
             mine = (centre - half - cfg.packed_gap_m, centre + half + cfg.packed_gap_m)
             if all(np.any(mine[1] < a) or np.any(mine[0] > b) for a, b in footprints):
                 xy = centre - offset

@@ -25,6 +25,7 @@ import argparse
 import json
 import math
 import time
+from collections.abc import Sequence
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -128,6 +129,12 @@ def grasp_tcp(g: Grasp, table_z: float, cfg: TrialConfig) -> tuple[Pose, Pose]:
     return Pose(tuple(target - cfg.pregrasp_m * approach), quat), Pose(tuple(target), quat)
 
 
+def _near(g: Grasp, others: Sequence[Grasp], radius_m: float) -> bool:
+    """Whether `g`'s centre lies nearer than `radius_m` to any of `others`' (base frame)."""
+    centre = np.array([g.robot.x, g.robot.y, g.robot.z])
+    return any(np.linalg.norm(centre - [o.robot.x, o.robot.y, o.robot.z]) < radius_m for o in others)
+
+
 class TrialRunner:
     """Runs trials in one simulator, sending every frame to the planner at `client` (None to replay recorded
     grasps only, see `sim_harness.replay`)."""
@@ -149,11 +156,14 @@ class TrialRunner:
         self.physics.close()
 
     def predict(self, robot: Robot, body: int, T_world_camera: np.ndarray, table_z: float,
-                rng: np.random.Generator, workspace: Workspace | None = None) -> tuple[GraspResult, Any, list[str]]:
+                rng: np.random.Generator, workspace: Workspace | None = None,
+                avoid: Sequence[Grasp] = (), avoid_m: float = 0.0) -> tuple[GraspResult, Any, list[str]]:
         """Algorithm 1's capture-predict loop; returns the last result, the accepted grasp (or None), rejections.
 
         `body` is only read by the oracle planner, which plans on it from the simulator's ground truth. The request
-        carries `workspace` (default: the robot's)."""
+        carries `workspace` (default: the robot's). A grasp centred within `avoid_m` of one in `avoid` (grasps that
+        failed on this scene) is passed over for the next executable one, and taken only when a frame has no
+        other: a robot does not drive its fingers again where they just slipped while something else can go."""
         workspace = workspace or robot.workspace
         T_base_camera = np.linalg.inv(robot.base.matrix()) @ T_world_camera
         rejected: list[str] = []
@@ -167,9 +177,11 @@ class TrialRunner:
                 mode=self.cfg.mode, top_k=self.cfg.top_k, table_z=table_z, workspace=workspace.to_wire(),
                 max_width_m=robot.max_opening_m - self.cfg.opening_margin_m)
             reasons = [self._rejection(g, robot, table_z) for g in result.grasps]
-            for rank, (g, reason) in enumerate(zip(result.grasps, reasons, strict=True)):
-                if reason is None:
-                    return result, (g, frame, rank), rejected
+            executable = [rank for rank, reason in enumerate(reasons) if reason is None]
+            elsewhere = [rank for rank in executable if not _near(result.grasps[rank], avoid, avoid_m)]
+            if executable:
+                rank = (elsewhere or executable)[0]
+                return result, (result.grasps[rank], frame, rank), rejected
             rejected.append(reasons[0] if reasons else "no_grasp")
         return result, None, rejected
 

@@ -131,6 +131,22 @@ def test_packed_objects_stand_apart_and_a_pile_leaves_no_box_behind():
     loader.close()
 
 
+def test_large_packed_objects_spread_over_the_workspace_rather_than_being_dropped():
+    radius = 0.04  # a cylinder's footprint does not turn with its yaw
+    tins = [ObjectSpec("simple/tin", parts=(Part("cylinder", radius=radius, length=0.04),))]
+    cfg = ClutterSceneConfig()
+    per_side = (2 * cfg.packed_half_m + 2 * radius) // (2 * radius + cfg.packed_gap_m)  # footprints in the square
+    assert per_side**2 < 5
+    loader = ObjectLoader()
+    with Physics() as physics:
+        packed = build_clutter(physics, loader, tins, "packed", 5, np.random.default_rng(3), cfg=cfg)
+        assert len(packed.objects) == 5
+        for obj in packed.objects:
+            lo, hi = physics.aabb(obj.body)
+            assert np.all(np.abs(lo[:2]) <= cfg.workspace_half_m) and np.all(np.abs(hi[:2]) <= cfg.workspace_half_m)
+    loader.close()
+
+
 def oracle_round(out, scene="pile", rounds=1, objects=2):
     cfg = ClutterConfig(scene=scene, objects_per_round=objects, rounds=rounds,
                         trial=TrialConfig(robot="floating", seed=4))
@@ -172,6 +188,23 @@ def test_a_planner_aiming_at_bare_table_fails_twice_and_its_failures_are_saved(t
     summary = summarise(lines)
     assert summary["success_rate"] == 0.0 and summary["percent_cleared"] == 0.0
     assert summary["failures"]["missed_centre"] == 2 and sum(summary["failures"].values()) == 2
+
+
+@pytest.mark.parametrize(("avoid_m", "ranks"), [(0.02, [0, 1]), (0.0, [0, 0])])
+def test_after_a_failure_the_round_tries_the_next_grasp_elsewhere(tmp_path, avoid_m, ranks):
+    def two_spots_of_bare_table(request):
+        sent = json.loads(request.content)
+        spots = [grasp_response(OracleGrasp((0.5, y, 0.005), 0.0, 0.04), sent) for y in (0.2, -0.2)]
+        body = {**spots[0], "grasps": [spot["grasps"][0] for spot in spots]}
+        body["timing_ms"] = {"decode": 0, "preprocess": 0, "inference": 0, "postprocess": 0, "total": 1.0}
+        return httpx.Response(200, json=body)
+
+    cfg = ClutterConfig(scene="packed", objects_per_round=2, rounds=1, avoid_failed_m=avoid_m,
+                        trial=TrialConfig(robot="floating", seed=1))
+    with GraspClient("http://planner", transport=httpx.MockTransport(two_spots_of_bare_table), wire="json") as client:
+        lines = run_clutter(client, BOXES, cfg, tmp_path)
+    assert [x["outcome"] for x in lines] == ["failure", "failure"]
+    assert [x["grasp_rank"] for x in lines] == ranks  # the same frame ranks the failed spot first again
 
 
 def test_a_round_whose_grasps_are_all_invalid_ends_at_once_and_keeps_an_image_of_them(tmp_path):
