@@ -23,7 +23,7 @@ class Intrinsics:
     fy: float
     cx: float
     cy: float
-    width: int | None = None
+    width: int | None = None  # the frame's size, where known: the service checks it against the image sent
     height: int | None = None
 
     def to_wire(self) -> dict[str, float | int]:

@@ -88,7 +88,7 @@ class PixelGrasp:
 
     u: float
     v: float
-    angle: float
+    angle: float  # radians counter-clockwise from +u, in [-pi/2, pi/2) (`wrap_angle`)
     width_px: float
     quality: float
     width_m: float | None = None  # metric models: the predicted jaw opening at contact (None where it was

@@ -34,28 +34,30 @@ from service.camera import Pinhole
 
 @dataclass(frozen=True)
 class NoiseConfig:
-    ref_height_m: float = 0.5
-    axial_coeff_per_m: float = 0.004
-    angle_coeff_m: float = 0.0001
-    lateral_px_at_ref: float = 0.5
-    focal_baseline_px_m: float = 23.7
-    subpixel: float = 0.125
-    edge_jump_m: float = 0.008
-    edge_drop_at_ref: float = 0.35
-    steep_angle_deg: float = 70.0
-    steep_drop_at_ref: float = 0.6
-    dark_luminance: float = 0.12
-    dark_drop_at_ref: float = 0.5
-    dropout_at_ref: float = 0.0015
-    dropout_blob_px: int = 7
-    glare_at_ref: float = 0.0  # seeds of glare holes per bright pixel facing the camera (0: none)
-    glare_blob_px: int = 15
-    glare_luminance: float = 0.8
-    glare_angle_deg: float = 25.0
-    height_exponent: float = 2.0
-    min_range_m: float = 0.2
+    """The sensor model's constants; the numbered terms are the module docstring's."""
+
+    ref_height_m: float = 0.5  # z_ref: the depth the `*_at_ref` rates and the lateral jitter are given at
+    axial_coeff_per_m: float = 0.004  # 2. k of the z^2 law (1.0 mm at 0.5 m)
+    angle_coeff_m: float = 0.0001  # 2. c of the grazing-angle term
+    lateral_px_at_ref: float = 0.5  # 1. s_l at z_ref, pixels
+    focal_baseline_px_m: float = 23.7  # 3. f b of the disparity (474 px * 0.05 m); also casts the shadows
+    subpixel: float = 0.125  # 3. the disparity step, pixels
+    edge_jump_m: float = 0.008  # 4. a depth step this large across 3 x 3 pixels is a discontinuity
+    edge_drop_at_ref: float = 0.35  # 4. chance that a discontinuity pixel reads nothing at z_ref
+    steep_angle_deg: float = 70.0  # 4. surfaces steeper than this start to lose readings
+    steep_drop_at_ref: float = 0.6  # 4. ... and lose this fraction at 90 deg, at z_ref
+    dark_luminance: float = 0.12  # 4. luminance (0-1) below which the IR return fades
+    dark_drop_at_ref: float = 0.5  # 4. chance that a black pixel reads nothing at z_ref
+    dropout_at_ref: float = 0.0015  # 4. random dropout seeds per pixel at z_ref
+    dropout_blob_px: int = 7  # 4. ... each grown to a disc this wide
+    glare_at_ref: float = 0.0  # 4. seeds of glare holes per bright pixel facing the camera (0: none)
+    glare_blob_px: int = 15  # 4. ... each grown to a disc this wide
+    glare_luminance: float = 0.8  # 4. what counts as bright
+    glare_angle_deg: float = 25.0  # 4. facing: the surface normal within this of the viewing ray
+    height_exponent: float = 2.0  # every random loss scales as (z / z_ref) to this power
+    min_range_m: float = 0.2  # 4. readings outside the sensor's range are missing
     max_range_m: float = 1.5
-    projector_shadow: bool = True
+    projector_shadow: bool = True  # 4. drop what the projector, 5 cm to the side, cannot light
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -70,13 +70,13 @@ class TrialConfig:
     pregrasp_m: float = 0.10
     # the clearance, added once: open to width_m + this; wider than the gripper minus this is too wide
     opening_margin_m: float = PANDA.opening_margin_m
-    lift_m: float = 0.10
-    approach_s: float = 1.0
-    descend_s: float = 0.6
-    close_s: float = 0.5
-    lift_s: float = 0.6
-    home_s: float = 0.8
-    hold_s: float = 0.5
+    lift_m: float = 0.10  # raised this far after closing, then carried home
+    approach_s: float = 1.0  # seconds per stage: to the pre-grasp pose,
+    descend_s: float = 0.6  # down to the grasp,
+    close_s: float = 0.5  # closing,
+    lift_s: float = 0.6  # lifting,
+    home_s: float = 0.8  # to the home pose,
+    hold_s: float = 0.5  # and held there before the opening is read
     closed_opening_m: float = 0.003  # the paper's "completely closed"
     strict_lift_m: float = 0.10
     robust_quality: float = 0.5

@@ -23,11 +23,11 @@ RECOVERY_SERVICE_TIMES = 25  # the admission queue and the requests in flight dr
 
 @dataclass
 class OverloadConfig:
-    factor: float = 4.0
-    overload_s: float = 10.0
-    recovery_s: float = 5.0
-    recovery_factor: float = 0.5
-    unloaded_requests: int = 60
+    factor: float = 4.0  # the overload offers this many times the sustainable rate ...
+    overload_s: float = 10.0  # ... for this long
+    recovery_s: float = 5.0  # then the load drops for at least this long ...
+    recovery_factor: float = 0.5  # ... to this fraction of the sustainable rate
+    unloaded_requests: int = 60  # requests, one at a time, that measure the sustainable rate and latency
 
 
 def recovery_time_s(samples: list[Sample], drop_s: float, bound_s: float) -> float | None:
