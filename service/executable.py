@@ -22,6 +22,7 @@ from service.preprocess import View
 FINGER_STEP_PX = 1.0  # the finger's footprint is sampled every model pixel
 COLLISION_MIN_PX = 6  # so many footprint samples above the pads' level make a collision (a few are noise spikes)
 GAP_RUN_PX = 3  # a line has left the grasped object after this many seen samples in a row below the pads' level
+TALLER_M = 0.01  # relief this much above the grasp's centre in a finger's place is in its way, whoever's it is
 
 
 def centre_height_m(height_m: np.ndarray, u: float, v: float) -> float:
@@ -40,15 +41,17 @@ def on_wall(walls: np.ndarray, u: float, v: float) -> bool:
 
 
 def finger_reason(view: View, u: float, v: float, angle: float, width_px: float, level_m: float,
-                  gripper: Gripper, px_per_m: float) -> str | None:
+                  gripper: Gripper, px_per_m: float, centre_m: float) -> str | None:
     """`collision` when other relief above the pads' level lies where a finger goes down, `edge` when a finger's
     place is outside the view; None when both places are free.
 
     Each finger's place is followed outwards from the contact along lines `pad_width_m` across: relief counts once
     the line has dropped below the pads' level for GAP_RUN_PX samples in a row (so it is something else — a
-    neighbour, a wall — not the grasped object's own part that the pad meets, nor a noisy reading at its edge).
-    Unseen pixels say nothing, and fewer than COLLISION_MIN_PX samples are read as the depth noise spikes real
-    sensors (and the simulated one) leave at edges.
+    neighbour, a wall — not the grasped object's own part that the pad meets, nor a noisy reading at its edge), and
+    without a gap where it stands TALLER_M above the grasp's centre (`centre_m`): the object's own taller part, a
+    mug's body beside the handle grasped, stops a finger as a neighbour would. Unseen pixels say nothing, and fewer
+    than COLLISION_MIN_PX samples are read as the depth noise spikes real sensors (and the simulated one) leave at
+    edges.
     """
     height, seen = view.height_m, view.seen
     rows, cols = height.shape
@@ -71,7 +74,7 @@ def finger_reason(view: View, u: float, v: float, angle: float, width_px: float,
             run[:, k:] &= below[:, : below.shape[1] - k]
             run[:, :k] = False
         left_object = np.cumsum(run, axis=1) > 0
-        other = left_object & looked & (h > level_m) & in_place[None, :]
+        other = (left_object & (h > level_m) | (h > centre_m + TALLER_M)) & looked & in_place[None, :]
         if int(other.sum()) >= COLLISION_MIN_PX:
             return "collision"
     return None
@@ -92,4 +95,4 @@ def view_reason(view: View, u: float, v: float, angle: float, chord: Chord | Non
     if chord.contact_slope > gripper.friction:
         return "oblique"
     level = max(centre - gripper.jaw_reach_m, MIN_CHORD_RELIEF_M)
-    return finger_reason(view, u, v, angle, chord.length_px, level, gripper, px_per_m)
+    return finger_reason(view, u, v, angle, chord.length_px, level, gripper, px_per_m, centre)

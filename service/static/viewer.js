@@ -16,7 +16,7 @@ const REASONS = {
   no_support: "no surface found under the scene to stand objects on",
   no_object: "bare table, floor, padding or a wall under the centre: nothing to grasp",
   edge: "the chord or a finger runs into the view's edge, the frame's edge or missing depth",
-  collision: "a finger, opened and lowered, would land on other relief (a neighbour, a wall)",
+  collision: "a finger, opened and lowered, would land on other relief (a neighbour, a wall, a taller part of the object)",
   no_depth: "no depth reading near the centre",
   too_wide: "wider than the gripper opens",
   outside_roi: "outside the requested roi",
