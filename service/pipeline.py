@@ -143,27 +143,16 @@ def frame_grasps(outputs: dict[str, np.ndarray], model: LoadedModel, view: View,
     top_k), then, unless invalid ones are dropped, the best invalid ones to fill top_k. Candidates are decoded in
     ranking order until top_k valid ones are found or the pool is spent; non-finite ones are skipped."""
     m, options = model.manifest, frame.request.options
-    judged: dict[PixelGrasp, tuple[PixelGrasp, dict]] = {}
-
-    def judge(g: PixelGrasp) -> tuple[PixelGrasp, dict]:
-        if g not in judged:
-            pixel = to_frame_pixels(g, view.crop)
-            judged[g] = pixel, grasp_json(pixel, frame, window_px, gripper)
-        return judged[g]
-
-    def finite(g: PixelGrasp) -> bool:
-        return bool(np.isfinite([g.u, g.v, g.angle, g.width_px]).all())
-
     found = candidates(outputs["q"][0, 0], outputs["cos2"][0, 0], outputs["sin2"][0, 0], outputs["width"][0, 0],
                        m.postprocess, max(options.top_k, PEAK_POOL), options.min_quality,
-                       m.preprocess.model_px_per_m, view=view, gripper=gripper,
-                       usable=lambda g: finite(g) and judge(g)[1]["valid"])
+                       m.preprocess.model_px_per_m, view=view, gripper=gripper)
     valid: list[tuple[PixelGrasp, dict]] = []
     invalid: list[tuple[PixelGrasp, dict]] = []
     for g in found:
-        if not finite(g):
+        if not np.isfinite([g.u, g.v, g.angle, g.width_px]).all():
             continue
-        pixel, out = judge(g)
+        pixel = to_frame_pixels(g, view.crop)
+        out = grasp_json(pixel, frame, window_px, gripper)
         (valid if out["valid"] else invalid).append((pixel, out))
         if len(valid) == options.top_k:
             break

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass
 
 import cv2
@@ -189,7 +189,6 @@ def candidates(
     height_m: np.ndarray | None = None,
     view: View | None = None,
     gripper: Gripper = DEFAULT_GRIPPER,
-    usable: Callable[[PixelGrasp], bool] | None = None,
 ) -> Iterator[PixelGrasp]:
     """Grasps, best first, decoded one at a time as the caller asks (so a caller that wants one valid grasp pays
     for the few it looks at, not the whole pool).
@@ -197,9 +196,7 @@ def candidates(
     Grasps are the peaks of Q smoothed with `select_sigma` (where set; else `q_sigma`): a wider Gaussian prefers the
     middle of a region of good grasps, which tolerates the robot's position error, to a lone spike at an object's
     corner; `ranking` is that smoothed Q and orders them. Where none of those peaks gives a valid grasp, the peaks
-    of Q itself on the relief follow (`_peaks_on_relief`), in their own order; valid is the view's `reason` being
-    None and, where the caller passes `usable` (serving: the base frame's rules, such as the gripper's opening),
-    its verdict too. Quality is Q smoothed with `q_sigma`
+    of Q itself on the relief follow (`_peaks_on_relief`), in their own order. Quality is Q smoothed with `q_sigma`
     there, read through the calibration where the manifest has one (`PostprocessConfig.quality`), in [0, 1];
     `min_quality` applies to it. Metric models need `px_per_m` (`PreprocessConfig.model_px_per_m`) for the width in
     model pixels at the reference depth; with `cfg.measure_width` they also need the heights above the support to
@@ -258,10 +255,9 @@ def candidates(
             reason = view_reason(view, u, v, float(angle), chord, gripper, px_per_m, walls)
         elif view is not None and not view.support.found:
             reason = "no_support"
-        grasp = PixelGrasp(u=u, v=v, angle=float(angle), width_px=width_px, quality=quality, width_m=width_m,
-                           ranking=float(ranked[r, c]), reason=reason, end_depths_m=end_depths)
-        found_valid = found_valid or (reason is None and (usable is None or usable(grasp)))
-        yield grasp
+        found_valid = found_valid or reason is None
+        yield PixelGrasp(u=u, v=v, angle=float(angle), width_px=width_px, quality=quality, width_m=width_m,
+                         ranking=float(ranked[r, c]), reason=reason, end_depths_m=end_depths)
 
 
 def _peaks_on_relief(q: np.ndarray, height_m: np.ndarray, primary: list[tuple[int, int]],

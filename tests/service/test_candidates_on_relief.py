@@ -72,19 +72,3 @@ def test_no_sharper_peaks_are_looked_for_once_a_smoothed_peak_is_valid():
     found = decoded(view, q_maps)
     valid = [g for g in found if g.reason is None]
     assert valid and all(math.hypot(g.v - other_row, g.u - other_col) < 20 for g in valid)
-
-
-def test_a_grasp_valid_in_the_view_that_the_caller_cannot_use_does_not_end_the_search():
-    view = view_of(Scene([BOX, Box(0.5, 0.1)]))  # the caller cannot use the first box (outside its workspace)
-    row, col = box_centre(view)
-    other = np.nonzero(view.height_m[: int(row) - 60] > 0.02)
-    other_row, other_col = float(other[0].mean()), float(other[1].mean())
-    q_maps = maps(view, [(row, col, 60.0, 0.8), (other_row, other_col, 1.0, 0.9)])  # the second box: a spike only
-
-    def near_other(grasps) -> list:
-        return [g for g in grasps if g.reason is None and math.hypot(g.v - other_row, g.u - other_col) < 10]
-
-    assert not near_other(decoded(view, q_maps))  # the view alone finds the first box valid and stops there
-    found = list(candidates(*q_maps, POST, 64, 0.0, PRE.model_px_per_m, view=view,
-                            usable=lambda g: math.hypot(g.v - row, g.u - col) > 40))
-    assert near_other(found), [(g.reason, round(g.v), round(g.u)) for g in found]
