@@ -74,7 +74,7 @@ def finger_reason(view: View, u: float, v: float, angle: float, width_px: float,
             run[:, k:] &= below[:, : below.shape[1] - k]
             run[:, :k] = False
         left_object = np.cumsum(run, axis=1) > 0
-        other = (left_object & (h > level_m) | (h > centre_m + TALLER_M)) & looked & in_place[None, :]
+        other = ((left_object & (h > level_m)) | (h > centre_m + TALLER_M)) & looked & in_place[None, :]
         if int(other.sum()) >= COLLISION_MIN_PX:
             return "collision"
     return None
