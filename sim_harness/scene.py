@@ -28,8 +28,12 @@ class SceneConfig:
     drop_radius_m: float = 0.08  # clutter objects are dropped within this radius of the centre
     drop_height_m: tuple[float, float] = (0.04, 0.12)
     tilted_drop_probability: float = 0.3  # otherwise dropped upright with a random yaw
-    settle_max_s: float = 2.0
+    settle_max_s: float = 3.0
     settle_speed_mps: float = 0.002
+    settle_spin_rad_s: float = 0.05  # and turning no faster: a rocking body is slow at the end of each swing
+    # rolling resistance of what objects stand on (table, floor, bin; a torque arm in metres, Bullet's
+    # rollingFriction): without it a cylinder or mug lying on its side rolls on for more than 10 s
+    support_rolling_friction_m: float = 5e-4
     keep_radius_m: float = 0.15  # objects that roll further are removed
     texture_probability: float = 0.3  # of each object
     table_texture_probability: float = 0.3
@@ -118,8 +122,14 @@ def _table(physics: Physics, cfg: SceneConfig, rng: np.random.Generator, texture
                                 Pose((centre_m[0], centre_m[1], -0.02)), rgba)
     if textures and rng.random() < cfg.table_texture_probability:
         physics.set_colour(table, (1.0, 1.0, 1.0, 1.0), texture=textures[int(rng.integers(len(textures)))])
-    physics.set_dynamics(table, lateralFriction=0.8)
+    _support_dynamics(physics, table, cfg)
     return table
+
+
+def _support_dynamics(physics: Physics, body: int, cfg: SceneConfig) -> None:
+    """A support's friction: sliding, and rolling (Bullet applies the support's rolling friction times the
+    object's sliding friction at their contacts, so the fingers' contacts with the object are unchanged)."""
+    physics.set_dynamics(body, lateralFriction=0.8, rollingFriction=cfg.support_rolling_friction_m)
 
 
 def open_box_parts(inner_half_m: tuple[float, float], height_m: float, wall_m: float,
@@ -135,24 +145,25 @@ def open_box_parts(inner_half_m: tuple[float, float], height_m: float, wall_m: f
     return walls
 
 
-def _surroundings(physics: Physics, layout: Layout) -> None:
+def _surroundings(physics: Physics, layout: Layout, cfg: SceneConfig) -> None:
     """The layout's floor and bin (static, in the layout's colours: they draw nothing from the scene's generator)."""
     if layout.floor_below_m is not None:
         floor = physics.create_body([Part("box", half_extents=(3.0, 3.0, 0.01))], 0.0,
                                     Pose((0.0, 0.0, -layout.floor_below_m - 0.01)), layout.floor_rgba)
-        physics.set_dynamics(floor, lateralFriction=0.8)
+        _support_dynamics(physics, floor, cfg)
     if layout.bin is not None:
         b = layout.bin
         box = physics.create_body(open_box_parts(b.inner_half_m, b.wall_height_m, b.wall_m, b.floor_m), 0.0,
                                   Pose((0.0, 0.0, 0.0)), b.rgba)
-        physics.set_dynamics(box, lateralFriction=0.8)
+        _support_dynamics(physics, box, cfg)
 
 
 def _settle(physics: Physics, bodies: Sequence[int], cfg: SceneConfig) -> None:
     chunk = 24
     for _ in range(physics.seconds_to_steps(cfg.settle_max_s) // chunk):
         physics.step(chunk)
-        if all(np.linalg.norm(physics.velocity(b)[0]) < cfg.settle_speed_mps for b in bodies):
+        if all(np.linalg.norm(linear) < cfg.settle_speed_mps and np.linalg.norm(angular) < cfg.settle_spin_rad_s
+               for linear, angular in map(physics.velocity, bodies)):
             return
 
 
@@ -166,7 +177,7 @@ def build_scene(physics: Physics, loader: ObjectLoader, pool: Sequence[ObjectSpe
         physics.reset()
         texture_ids = textures.load(physics) if textures is not None else []
         table = _table(physics, cfg, rng, texture_ids, layout.table_centre_m)
-        _surroundings(physics, layout)
+        _surroundings(physics, layout, cfg)
         count = int(rng.integers(cfg.objects_per_scene[0], cfg.objects_per_scene[1] + 1))
         objects = []
         for i in range(count):
