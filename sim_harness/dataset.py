@@ -51,7 +51,7 @@ from sim_harness.objects import ObjectLoader, TextureBank
 from sim_harness.physics import Physics
 from sim_harness.scene import PLAIN_TABLE, SIDES, Bin, Layout, Scene, SceneConfig, build_scene, edge_layout
 
-GENERATOR_VERSION = "2.1.0"
+GENERATOR_VERSION = "2.2.0"  # 2.2: supports resist rolling, scenes settle at rest
 LAYOUTS = ("table", "table_edge", "bin")
 FIRST_IMAGE = 100  # Cornell numbers its images from pcd0100
 SUFFIXES = ("r.png", "d.tiff", "d_clean.tiff", "mask.png", "cpos.txt", "cneg.txt", "meta.json")
