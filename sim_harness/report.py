@@ -30,14 +30,17 @@ def _rate(flags: list[bool]) -> float:
 
 PUSH_M = 0.01  # an object pushed this far by the descending gripper was hit before the jaws closed
 SQUEEZE_M = 0.005  # an object that moved this far while the jaws closed on nothing was squeezed out
-FAILURE_CAUSES = ("refused", "missed_centre", "collision", "squeezed_out", "closed_empty", "slipped", "unknown")
+FAILURE_CAUSES = ("refused", "missed_centre", "moved", "collision", "squeezed_out", "closed_empty", "slipped",
+                  "unknown")
 
 
 def failure_cause(record: dict[str, Any]) -> str | None:
     """Why a trial failed, from its record; None for a success.
 
     refused: no grasp was executed (every one returned was invalid or unreachable; `rejected` says why);
-    missed_centre: the grasp centre was not on the object in the frame the planner saw; collision: the descending
+    missed_centre: the grasp centre was not on the object in the frame the planner saw; moved: the object had moved
+    more than PUSH_M before the hand began its descent onto it (a scene not at rest, or the approach struck
+    something: not the grasp's fault; 0 where the scenes settle as they should); collision: the descending
     gripper pushed the object more than PUSH_M before it closed (a finger landed on it: opening too narrow or the
     closing axis wrong for the shape); squeezed_out: the jaws closed on nothing and the object moved more than
     SQUEEZE_M while they closed (pressed out sideways: surfaces not parallel to the pads); closed_empty: the jaws
@@ -53,6 +56,8 @@ def failure_cause(record: dict[str, Any]) -> str | None:
         return "unknown"
     if not record["centre_on_object"]:
         return "missed_centre"
+    if record.get("moved_before_descent_m", 0.0) > PUSH_M:  # absent from records written before the field
+        return "moved"
     if record["pushed_before_close_m"] > PUSH_M:
         return "collision"
     if record["touching_after_close"]:

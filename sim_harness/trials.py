@@ -244,6 +244,7 @@ class TrialRunner:
         pre, tcp = grasp_tcp(g, table_z, cfg)
         robot.reset_home(float(np.clip(g.robot.width_m + cfg.opening_margin_m, 0.0, robot.max_opening_m)))
         robot.move_to(pre, cfg.approach_s)
+        moved = float(np.linalg.norm(np.subtract(self.physics.pose(body).position, start_pose.position)[:2]))
         robot.move_to(tcp, cfg.descend_s)
         before_close = self.physics.pose(body).position
         pushed = float(np.linalg.norm(np.subtract(before_close, start_pose.position)[:2]))
@@ -259,7 +260,7 @@ class TrialRunner:
         touching = list(robot.touching(body))
         success = opening > cfg.closed_opening_m
         return {"executed": True, "opening_m": opening, "lift_m": lift, "fingers_touching": touching,
-                "pushed_before_close_m": pushed, "touching_after_close": gripped,
+                "moved_before_descent_m": moved, "pushed_before_close_m": pushed, "touching_after_close": gripped,
                 "moved_while_closing_m": moved_while_closing,
                 "success": success, "strict_success": bool(lift >= cfg.strict_lift_m and all(touching)),
                 "robust": bool(success and g.quality > cfg.robust_quality)}

@@ -12,6 +12,8 @@ BASE = {"success": False, "executed": True, "centre_on_object": True, "pushed_be
     ({"executed": False}, "refused"),
     ({"centre_on_object": False}, "missed_centre"),
     ({"pushed_before_close_m": 0.03}, "collision"),
+    ({"moved_before_descent_m": 0.03, "pushed_before_close_m": 0.03}, "moved"),
+    ({"moved_before_descent_m": 0.002, "pushed_before_close_m": 0.03}, "collision"),
     ({"touching_after_close": False, "moved_while_closing_m": 0.02}, "squeezed_out"),
     ({"touching_after_close": False, "moved_while_closing_m": 0.001}, "closed_empty"),
     ({}, "slipped"),
@@ -40,6 +42,6 @@ def test_the_summary_counts_failures_by_cause():
                ({"success": True}, {"centre_on_object": False}, {"pushed_before_close_m": 0.05}, {},
                 {"touching_after_close": False})]
     overall = summarise(records)["runs"][0]["overall"]
-    assert overall["failures"] == {"refused": 0, "missed_centre": 1, "collision": 1, "squeezed_out": 0,
+    assert overall["failures"] == {"refused": 0, "missed_centre": 1, "moved": 0, "collision": 1, "squeezed_out": 0,
                                    "closed_empty": 1, "slipped": 1, "unknown": 0}
     assert overall["success_ci95"] == pytest.approx(wilson_interval(1, 5))

@@ -7,11 +7,17 @@ counted that as the planner's `collision` though the robot never touched it."""
 import numpy as np
 import pytest
 
-from sim_harness.catalogue import object_set
+from client.result import parse_grasp
+from sim_harness.camera import look_at_pose
+from sim_harness.catalogue import ObjectSpec, object_set
 from sim_harness.objects import ObjectLoader
-from sim_harness.physics import Physics
+from sim_harness.oracle import grasp_response, oracle_grasp
+from sim_harness.physics import Part, Physics, Pose
+from sim_harness.report import PUSH_M, failure_cause
+from sim_harness.robot import make_robot
 from sim_harness.scene import build_scene
 from sim_harness.trial_scenes import draw_trial_scene
+from sim_harness.trials import TrialConfig, TrialRunner, table_z_in_base
 
 ROUND = [s for s in object_set("adversarial")
          if s.object_id.split("/")[1].rsplit("_", 1)[0] in ("mug", "lying_cylinder")]
@@ -34,3 +40,27 @@ def test_round_bodies_lying_on_their_side_stay_where_the_frame_saw_them(layout):
     assert len(moved) == 16
     assert max(moved) < 0.002, [f"{s.object_id}: {m * 1000:.0f} mm" for s, m in zip(ROUND, moved, strict=True)
                                if m >= 0.002]
+
+
+def test_an_object_that_moves_before_the_hand_descends_fails_as_moved_not_as_a_collision():
+    """Where a scene is not at rest after all, the trials say so instead of blaming the grasp."""
+    cube = ObjectSpec("simple/cube_4", parts=(Part("box", half_extents=(0.02, 0.02, 0.02)),))
+    runner = TrialRunner(None, [cube], TrialConfig(robot="floating"))
+    try:
+        physics = runner.physics
+        scene = build_scene(physics, runner.loader, [cube], np.random.default_rng(0))
+        body = scene.objects[0].body
+        robot = make_robot("floating", physics)
+        start = physics.pose(body)
+        grasp = oracle_grasp(physics, body, robot.base)
+        request = {"intrinsics": {"fx": 474, "fy": 471, "cx": 320, "cy": 240},
+                   "extrinsics": (np.linalg.inv(robot.base.matrix()) @ look_at_pose(np.zeros(3), 0.45)).tolist()}
+        g = parse_grasp(grasp_response(grasp, request)["grasps"][0])
+        x, y, z = start.position
+        physics.set_pose(body, Pose((x + 0.03, y, z), start.orientation))  # pushed away after the frame was taken
+        record = {"success": False, "centre_on_object": True,
+                  **runner.execute(robot, body, g, table_z_in_base(robot), start)}
+    finally:
+        runner.close()
+    assert record["moved_before_descent_m"] > PUSH_M and not record["success"]
+    assert failure_cause(record) == "moved"
