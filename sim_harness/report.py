@@ -40,7 +40,7 @@ def failure_cause(record: dict[str, Any]) -> str | None:
     refused: no grasp was executed (every one returned was invalid or unreachable; `rejected` says why);
     missed_centre: the grasp centre was not on the object in the frame the planner saw; moved: the object had moved
     more than PUSH_M before the hand began its descent onto it (a scene not at rest, or the approach struck
-    something: not the grasp's fault; 0 where the scenes settle as they should); collision: the descending
+    something: not the grasp's fault); collision: the descending
     gripper pushed the object more than PUSH_M before it closed (a finger landed on it: opening too narrow or the
     closing axis wrong for the shape); squeezed_out: the jaws closed on nothing and the object moved more than
     SQUEEZE_M while they closed (pressed out sideways: surfaces not parallel to the pads); closed_empty: the jaws
