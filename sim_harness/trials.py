@@ -129,6 +129,11 @@ def grasp_tcp(g: Grasp, table_z: float, cfg: TrialConfig) -> tuple[Pose, Pose]:
     return Pose(tuple(target - cfg.pregrasp_m * approach), quat), Pose(tuple(target), quat)
 
 
+def _slid_m(position: Sequence[float], before: Sequence[float]) -> float:
+    """How far an object's position is from an earlier one across the table (the horizontal distance)."""
+    return float(np.linalg.norm(np.subtract(position, before)[:2]))
+
+
 def _near(g: Grasp, others: Sequence[Grasp], radius_m: float) -> bool:
     """Whether `g`'s centre lies nearer than `radius_m` to any of `others`' (base frame)."""
     centre = np.array([g.robot.x, g.robot.y, g.robot.z])
@@ -244,13 +249,13 @@ class TrialRunner:
         pre, tcp = grasp_tcp(g, table_z, cfg)
         robot.reset_home(float(np.clip(g.robot.width_m + cfg.opening_margin_m, 0.0, robot.max_opening_m)))
         robot.move_to(pre, cfg.approach_s)
-        moved = float(np.linalg.norm(np.subtract(self.physics.pose(body).position, start_pose.position)[:2]))
+        moved = _slid_m(self.physics.pose(body).position, start_pose.position)
         robot.move_to(tcp, cfg.descend_s)
         before_close = self.physics.pose(body).position
-        pushed = float(np.linalg.norm(np.subtract(before_close, start_pose.position)[:2]))
+        pushed = _slid_m(before_close, start_pose.position)
         robot.close(cfg.close_s)
         gripped = any(robot.touching(body))
-        moved_while_closing = float(np.linalg.norm(np.subtract(self.physics.pose(body).position, before_close)[:2]))
+        moved_while_closing = _slid_m(self.physics.pose(body).position, before_close)
         robot.move_to(Pose((tcp.position[0], tcp.position[1], tcp.position[2] + cfg.lift_m), tcp.orientation),
                       cfg.lift_s)
         robot.move_to(robot.home, cfg.home_s)
