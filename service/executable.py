@@ -22,7 +22,9 @@ from service.preprocess import View
 FINGER_STEP_PX = 1.0  # the finger's footprint is sampled every model pixel
 COLLISION_MIN_PX = 6  # so many footprint samples above the pads' level make a collision (a few are noise spikes)
 GAP_RUN_PX = 3  # a line has left the grasped object after this many seen samples in a row below the pads' level
-TALLER_M = 0.01  # relief this much above the grasp's centre in a finger's place is in its way, whoever's it is
+# a finger must go down at least this share of the way to the pads' level; relief above that in its place is in its
+# way, whoever's it is
+OWN_PART_DEPTH = 0.5
 
 
 def centre_height_m(height_m: np.ndarray, u: float, v: float) -> float:
@@ -48,8 +50,10 @@ def finger_reason(view: View, u: float, v: float, angle: float, width_px: float,
     Each finger's place is followed outwards from the contact along lines `pad_width_m` across: relief counts once
     the line has dropped below the pads' level for GAP_RUN_PX samples in a row (so it is something else — a
     neighbour, a wall — not the grasped object's own part that the pad meets, nor a noisy reading at its edge), and
-    without a gap where it stands TALLER_M above the grasp's centre (`centre_m`): the object's own taller part, a
-    mug's body beside the handle grasped, stops a finger as a neighbour would. Unseen pixels say nothing, and fewer
+    without a gap where it stands so high that the finger would stop less than OWN_PART_DEPTH of its way down from
+    the grasp's centre (`centre_m`) to the pads' level: the object's own part there — a lying mug's body beside the
+    handle grasped, a dart's fins beside its shaft — holds the finger up, and pads that meet the grasped part only
+    near its top squeeze it out. Unseen pixels say nothing, and fewer
     than COLLISION_MIN_PX samples are read as the depth noise spikes real sensors (and the simulated one) leave at
     edges.
     """
@@ -61,6 +65,7 @@ def finger_reason(view: View, u: float, v: float, angle: float, width_px: float,
     half = gripper.pad_width_m / 2 * px_per_m
     across = np.arange(-half, half + 1e-9, FINGER_STEP_PX)
     in_place = along >= start
+    own_limit_m = centre_m - OWN_PART_DEPTH * (centre_m - level_m)
     for side in (1.0, -1.0):
         c, a = np.meshgrid(across, side * along, indexing="ij")  # [line across, step outwards]
         xs, ys = np.rint(u + a * ax - c * ay).astype(int), np.rint(v + a * ay + c * ax).astype(int)
@@ -74,7 +79,7 @@ def finger_reason(view: View, u: float, v: float, angle: float, width_px: float,
             run[:, k:] &= below[:, : below.shape[1] - k]
             run[:, :k] = False
         left_object = np.cumsum(run, axis=1) > 0
-        other = ((left_object & (h > level_m)) | (h > centre_m + TALLER_M)) & looked & in_place[None, :]
+        other = ((left_object & (h > level_m)) | (h > own_limit_m)) & looked & in_place[None, :]
         if int(other.sum()) >= COLLISION_MIN_PX:
             return "collision"
     return None

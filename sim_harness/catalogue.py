@@ -33,7 +33,7 @@ TOY_URDFS = {"lego": "lego/lego.urdf", "jenga": "jenga/jenga.urdf", "mug": "obje
 TOY_MESHES = {"cube": "toys/cube.obj", "cylinder": "toys/cylinder.obj", "prism": "toys/prism.obj"}
 # others: 1; the hard groups take about 30 % of the draws of `train_real`
 GROUP_WEIGHTS = {"random_urdfs": 0.45, "shapes": 0.4, "toys": 0.15, "composites": 0.25, "superquadrics": 0.2}
-SET_NAMES = ("train", "train_real", "hard", "test", "test_wide", "adversarial", "random_urdfs_train",
+SET_NAMES = ("train", "train_real", "hard", "test", "dev", "test_wide", "adversarial", "random_urdfs_train",
              "random_urdfs_test", "shapes", "toys")
 ADVERSARIAL_COUNTS = {"dumbbell": 8, "flanged": 8, "mug": 8, "lying_cylinder": 8, "cross": 8, "thin_ring": 8}
 MAX_TEST_CHORD_M = round(PANDA.max_width_m - 0.005, 6)  # the Panda's widest chord, less 5 mm
@@ -209,6 +209,8 @@ def _named_set(name: str) -> list[ObjectSpec]:
         return hard_shapes()
     if name == "test":
         return fitted_to_gripper(random_urdfs(test=True))
+    if name == "dev":  # trained-on objects drawn as `test` draws its own: where planner rules are worked out
+        return fitted_to_gripper(random_urdfs(test=False))
     if name in ("test_wide", "random_urdfs_test"):
         return random_urdfs(test=True)
     if name == "adversarial":

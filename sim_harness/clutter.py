@@ -370,7 +370,8 @@ class ClutterRunner:
         g, frame, rank = accepted
         target = self._target(frame, g, robot, table)
         before = {o.body: physics.pose(o.body).position[2] for o in table.objects}
-        outcome = self.trials.execute(robot, target.body, g, table_z, physics.pose(target.body))
+        outcome = self.trials.execute(robot, target.body, g, table_z, physics.pose(target.body),
+                                      [o.body for o in table.objects if o.body != target.body])
         lifted = [b for b, z in before.items() if physics.pose(b).position[2] - z >= cfg.lifted_m]
         success = bool(outcome["success"] and lifted)
         lifted_ids = table.take(lifted)

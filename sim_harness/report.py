@@ -40,12 +40,13 @@ def failure_cause(record: dict[str, Any]) -> str | None:
     refused: no grasp was executed (every one returned was invalid or unreachable; `rejected` says why);
     missed_centre: the grasp centre was not on the object in the frame the planner saw; moved: the object had moved
     more than PUSH_M before the hand began its descent onto it (a scene not at rest, or the approach struck
-    something: not the grasp's fault); collision: the descending
-    gripper pushed the object more than PUSH_M before it closed (a finger landed on it: opening too narrow or the
-    closing axis wrong for the shape); squeezed_out: the jaws closed on nothing and the object moved more than
-    SQUEEZE_M while they closed (pressed out sideways: surfaces not parallel to the pads); closed_empty: the jaws
-    closed on nothing and the object did not move (the pads passed above, below or beside the part they aimed at);
-    slipped: the jaws held the object when they closed and lost it while lifting. Records written before these
+    something: not the grasp's fault); collision: a finger came down on the object or, in clutter, on a neighbour
+    (`finger_on_top`: once the hand has descended, a finger rests on a top, not a side), or the descending gripper
+    pushed the object more than PUSH_M before it closed (opening too narrow, the closing axis wrong for the shape, a
+    part of the object where a finger goes down); squeezed_out: the jaws closed on nothing and the object moved more
+    than SQUEEZE_M while they closed (pressed out sideways: surfaces not parallel to the pads); closed_empty: the
+    jaws closed on nothing and the object did not move (the pads passed above, below or beside the part they aimed
+    at); slipped: the jaws held the object when they closed and lost it while lifting. Records written before these
     fields existed read `unknown`.
     """
     if record["success"]:
@@ -58,7 +59,7 @@ def failure_cause(record: dict[str, Any]) -> str | None:
         return "missed_centre"
     if record.get("moved_before_descent_m", 0.0) > PUSH_M:  # absent from records written before the field
         return "moved"
-    if record["pushed_before_close_m"] > PUSH_M:
+    if record["pushed_before_close_m"] > PUSH_M or record.get("finger_on_top", False):  # absent: older records
         return "collision"
     if record["touching_after_close"]:
         return "slipped"

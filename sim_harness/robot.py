@@ -14,6 +14,8 @@ they are called here, on the same client, because only the arm needs them.
 """
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -24,7 +26,7 @@ import pybullet_data
 from scipy.spatial.transform import Rotation
 
 from service.gripper import PANDA
-from sim_harness.gripper import Gripper, GripperConfig
+from sim_harness.gripper import FINGER_JOINTS, Gripper, GripperConfig
 from sim_harness.physics import Physics, Pose
 
 PANDA_URDF = "franka_panda/panda.urdf"
@@ -34,6 +36,7 @@ PANDA_EE_LINK = 11  # panda_grasptarget
 PANDA_FINGER_MESH = Path(pybullet_data.getDataPath()) / "franka_panda" / "meshes" / "collision" / "finger.obj"
 PANDA_FINGER_JOINT_Z_M = 0.0584  # panda.urdf: finger joints' origin in the hand frame
 PANDA_EE_Z_M = 0.105  # panda.urdf: panda_grasptarget in the hand frame
+ON_TOP_COS = math.cos(math.radians(45))  # `pressing_from_above`: a contact normal this near the vertical
 URDF_MESH_MARGIN_M = 0.001  # PyBullet keeps a URDF's convex hulls this far outside their vertices
 
 
@@ -104,6 +107,9 @@ class Robot(Protocol):
 
     def touching(self, body: int) -> tuple[bool, bool]:
         """Whether each finger touches `body`."""
+
+    def finger_on_top(self, bodies: Sequence[int]) -> bool:
+        """Whether a finger rests on one of `bodies` from above (`pressing_from_above`)."""
 
 
 @dataclass(frozen=True)
@@ -252,6 +258,9 @@ class PandaRobot:
     def touching(self, body: int) -> tuple[bool, bool]:
         return tuple(bool(self.physics.contacts(self.body, body, link_a=j)) for j in PANDA_FINGER_JOINTS)
 
+    def finger_on_top(self, bodies: Sequence[int]) -> bool:
+        return pressing_from_above(self.physics, self.body, PANDA_FINGER_JOINTS, bodies)
+
 
 class FloatingRobot:
     """The floating parallel-jaw gripper with a home pose and a workspace box: fast trials, no arm kinematics."""
@@ -287,6 +296,17 @@ class FloatingRobot:
 
     def touching(self, body: int) -> tuple[bool, bool]:
         return self.gripper.touching(body)
+
+    def finger_on_top(self, bodies: Sequence[int]) -> bool:
+        return pressing_from_above(self.physics, self.gripper.body, FINGER_JOINTS, bodies)
+
+
+def pressing_from_above(physics: Physics, hand: int, fingers: Sequence[int], bodies: Sequence[int]) -> bool:
+    """Whether one of the `fingers` (links of `hand`) touches one of `bodies` where the contact normal lies within
+    45 degrees of the vertical: the finger came down on the body's top. A pad that meets a side, the contact a grasp
+    is made of, has a horizontal normal."""
+    return any(contact[7][2] > ON_TOP_COS for body in bodies for link in fingers
+               for contact in physics.contacts(hand, body, link_a=link))
 
 
 def make_robot(kind: str, physics: Physics, base: Pose = DEFAULT_BASE) -> Robot:

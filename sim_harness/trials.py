@@ -243,8 +243,10 @@ class TrialRunner:
         record["seconds"] = time.perf_counter() - started
         return record
 
-    def execute(self, robot: Robot, body: int, g: Grasp, table_z: float, start_pose: Pose) -> dict[str, Any]:
-        """Algorithm 1's open-loop grasp: approach, descend, close, lift, return home; its outcome fields."""
+    def execute(self, robot: Robot, body: int, g: Grasp, table_z: float, start_pose: Pose,
+                others: Sequence[int] = ()) -> dict[str, Any]:
+        """Algorithm 1's open-loop grasp: approach, descend, close, lift, return home; its outcome fields.
+        `others` are the objects beside `body` (clutter), on which a finger may come down too."""
         cfg = self.cfg
         pre, tcp = grasp_tcp(g, table_z, cfg)
         robot.reset_home(float(np.clip(g.robot.width_m + cfg.opening_margin_m, 0.0, robot.max_opening_m)))
@@ -253,6 +255,7 @@ class TrialRunner:
         robot.move_to(tcp, cfg.descend_s)
         before_close = self.physics.pose(body).position
         pushed = _slid_m(before_close, start_pose.position)
+        on_top = robot.finger_on_top([body, *others])
         robot.close(cfg.close_s)
         gripped = any(robot.touching(body))
         moved_while_closing = _slid_m(self.physics.pose(body).position, before_close)
@@ -265,7 +268,8 @@ class TrialRunner:
         touching = list(robot.touching(body))
         success = opening > cfg.closed_opening_m
         return {"executed": True, "opening_m": opening, "lift_m": lift, "fingers_touching": touching,
-                "moved_before_descent_m": moved, "pushed_before_close_m": pushed, "touching_after_close": gripped,
+                "moved_before_descent_m": moved, "pushed_before_close_m": pushed, "finger_on_top": on_top,
+                "touching_after_close": gripped,
                 "moved_while_closing_m": moved_while_closing,
                 "success": success, "strict_success": bool(lift >= cfg.strict_lift_m and all(touching)),
                 "robust": bool(success and g.quality > cfg.robust_quality)}
@@ -314,7 +318,8 @@ def run_trials(client: GraspClient, specs: list[ObjectSpec], cfg: TrialConfig, o
 def add_object_arguments(parser: argparse.ArgumentParser) -> None:
     """`--objects SET` and `--resize LO HI`, shared by trials and clutter."""
     parser.add_argument("--objects", default="test",
-                        help="object set: test (random_urdfs ids ending in 0, never trained on; default), shapes, "
+                        help="object set: test (random_urdfs ids ending in 0, never trained on; default), dev (the "
+                             "other ids, fitted to the gripper as test is: for working out planner rules), shapes, "
                              "toys, adversarial, random_urdfs_train, or a folder of URDF/OBJ files (kept at their "
                              "native size)")
     parser.add_argument("--resize", type=float, nargs=2, metavar=("LO_M", "HI_M"),

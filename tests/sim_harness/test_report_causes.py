@@ -12,6 +12,7 @@ BASE = {"success": False, "executed": True, "centre_on_object": True, "pushed_be
     ({"executed": False}, "refused"),
     ({"centre_on_object": False}, "missed_centre"),
     ({"pushed_before_close_m": 0.03}, "collision"),
+    ({"finger_on_top": True}, "collision"),
     ({"moved_before_descent_m": 0.03, "pushed_before_close_m": 0.03}, "moved"),
     ({"moved_before_descent_m": 0.002, "pushed_before_close_m": 0.03}, "collision"),
     ({"touching_after_close": False, "moved_while_closing_m": 0.02}, "squeezed_out"),

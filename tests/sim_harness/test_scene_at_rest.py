@@ -6,6 +6,7 @@ counted that as the planner's `collision` though the robot never touched it."""
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from client.result import parse_grasp
 from sim_harness.camera import look_at_pose
@@ -64,3 +65,32 @@ def test_an_object_that_moves_before_the_hand_descends_fails_as_moved_not_as_a_c
         runner.close()
     assert record["moved_before_descent_m"] > PUSH_M and not record["success"]
     assert failure_cause(record) == "moved"
+
+
+@pytest.mark.parametrize("robot_kind", ["panda", "floating"])
+@pytest.mark.parametrize("turned", [False, True])
+def test_a_finger_that_comes_down_on_the_object_is_a_collision_not_a_slip(robot_kind, turned):
+    """A bar turned along the closing line after the frame: the fingers, opened to its width plus the margin, come
+    down on its top and press it into the table without pushing it aside; the failure is the fingers', a
+    `collision`, where it had read as a `slipped` grasp (the jaws touch the bar when they close)."""
+    bar = ObjectSpec("simple/bar", parts=(Part("box", half_extents=(0.05, 0.012, 0.012)),))
+    runner = TrialRunner(None, [bar], TrialConfig(robot=robot_kind))
+    try:
+        physics = runner.physics
+        scene = build_scene(physics, runner.loader, [bar], np.random.default_rng(0))
+        body = scene.objects[0].body
+        robot = make_robot(robot_kind, physics)
+        start = physics.pose(body)
+        grasp = oracle_grasp(physics, body, robot.base)
+        request = {"intrinsics": {"fx": 474, "fy": 471, "cx": 320, "cy": 240},
+                   "extrinsics": (np.linalg.inv(robot.base.matrix()) @ look_at_pose(np.zeros(3), 0.45)).tolist()}
+        g = parse_grasp(grasp_response(grasp, request)["grasps"][0])
+        if turned:
+            quarter = Rotation.from_euler("z", 90, degrees=True) * Rotation.from_quat(start.orientation)
+            physics.set_pose(body, Pose(start.position, tuple(quarter.as_quat())))
+        record = {"centre_on_object": True, **runner.execute(robot, body, g, table_z_in_base(robot), start)}
+    finally:
+        runner.close()
+    assert record["finger_on_top"] == turned
+    assert record["success"] != turned
+    assert failure_cause(record) == ("collision" if turned else None)
