@@ -22,9 +22,7 @@ from service.preprocess import View
 FINGER_STEP_PX = 1.0  # the finger's footprint is sampled every model pixel
 COLLISION_MIN_PX = 6  # so many footprint samples above the pads' level make a collision (a few are noise spikes)
 GAP_RUN_PX = 3  # a line has left the grasped object after this many seen samples in a row below the pads' level
-# a finger must go down at least this share of the way to the pads' level; relief above that in its place is in its
-# way, whoever's it is
-OWN_PART_DEPTH = 0.5
+OWN_PART_DEPTH = 0.5  # a finger must get this share of the way down to the pads' level, past anyone's relief
 
 
 def centre_height_m(height_m: np.ndarray, u: float, v: float) -> float:
@@ -53,9 +51,8 @@ def finger_reason(view: View, u: float, v: float, angle: float, width_px: float,
     without a gap where it stands so high that the finger would stop less than OWN_PART_DEPTH of its way down from
     the grasp's centre (`centre_m`) to the pads' level: the object's own part there — a lying mug's body beside the
     handle grasped, a dart's fins beside its shaft — holds the finger up, and pads that meet the grasped part only
-    near its top squeeze it out. Unseen pixels say nothing, and fewer
-    than COLLISION_MIN_PX samples are read as the depth noise spikes real sensors (and the simulated one) leave at
-    edges.
+    near its top squeeze it out. Unseen pixels say nothing, and fewer than COLLISION_MIN_PX samples are read as the
+    depth noise spikes real sensors (and the simulated one) leave at edges.
     """
     height, seen = view.height_m, view.seen
     rows, cols = height.shape
