@@ -1,6 +1,6 @@
 """The finger rule on a drawn relief: a finger's place taken by a part of the grasped object itself that stands too
 high for the finger to go down (a mug lying on its side grasped across its handle next to the body; a dart grasped
-across its shaft next to its knob) is a collision, as a neighbour's would be."""
+across its shaft next to its fins) is a collision, as a neighbour's would be."""
 
 import math
 from types import SimpleNamespace
@@ -15,12 +15,17 @@ PX_PER_M = 1 / 0.00082  # the metric view's scale
 BODY_M, HANDLE_M = 0.08, 0.04
 
 
+def seen_view(height: np.ndarray) -> SimpleNamespace:
+    """What `finger_reason` reads of a view: its heights, every pixel seen."""
+    return SimpleNamespace(height_m=height, seen=np.ones_like(height, bool))
+
+
 def lying_mug() -> SimpleNamespace:
     """Heights of a view: the body (8 cm high) over rows 40-119, its handle (4 cm high, 4 cm along u) below it."""
     height = np.zeros((240, 300))
     height[40:120, 100:200] = BODY_M
     height[120:160, 126:175] = HANDLE_M
-    return SimpleNamespace(height_m=height, seen=np.ones_like(height, bool))
+    return seen_view(height)
 
 
 @pytest.mark.parametrize(("row", "reason"), [(126, "collision"), (148, None)])
@@ -29,7 +34,7 @@ def test_a_finger_over_the_grasped_objects_taller_part_collides(row, reason):
     assert finger_reason(lying_mug(), 150.0, row, 0.0, 49.0, level, PANDA, PX_PER_M, HANDLE_M) == reason
 
 
-SHAFT_M, KNOB_M = 0.010, 0.009
+SHAFT_M, FINS_M = 0.010, 0.009
 
 
 def dart() -> SimpleNamespace:
@@ -37,8 +42,8 @@ def dart() -> SimpleNamespace:
     fins 9 mm high and 40 px across at its end (columns 200-229)."""
     height = np.zeros((200, 300))
     height[96:104, 60:200] = SHAFT_M
-    height[80:120, 200:230] = KNOB_M
-    return SimpleNamespace(height_m=height, seen=np.ones_like(height, bool))
+    height[80:120, 200:230] = FINS_M
+    return seen_view(height)
 
 
 @pytest.mark.parametrize(("col", "reason"), [(196, "collision"), (120, None)])

@@ -4,6 +4,9 @@ Round bodies lying on their side (cylinders, mugs) rolled on a table without rol
 at up to 7 cm/s, so a trial's frame showed the object where it no longer was when the fingers arrived; the trials
 counted that as the planner's `collision` though the robot never touched it."""
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -23,6 +26,23 @@ from sim_harness.trials import TrialConfig, TrialRunner, table_z_in_base
 ROUND = [s for s in object_set("adversarial")
          if s.object_id.split("/")[1].rsplit("_", 1)[0] in ("mug", "lying_cylinder")]
 TRIAL_S = 2.0  # from the frame to the fingers closing, longer than a trial's approach and descent
+
+
+@contextmanager
+def _oracle_grasp_on(spec: ObjectSpec, robot_kind: str) -> Iterator[tuple]:
+    """(runner, robot, body, resting pose, grasp): `spec` settled alone on the table and the oracle's grasp on it as
+    the wire returns it (camera 45 cm above), for a trial execution to be judged."""
+    runner = TrialRunner(None, [spec], TrialConfig(robot=robot_kind))
+    try:
+        physics = runner.physics
+        body = build_scene(physics, runner.loader, [spec], np.random.default_rng(0)).objects[0].body
+        robot = make_robot(robot_kind, physics)
+        request = {"intrinsics": {"fx": 474, "fy": 471, "cx": 320, "cy": 240},
+                   "extrinsics": (np.linalg.inv(robot.base.matrix()) @ look_at_pose(np.zeros(3), 0.45)).tolist()}
+        g = parse_grasp(grasp_response(oracle_grasp(physics, body, robot.base), request)["grasps"][0])
+        yield runner, robot, body, physics.pose(body), g
+    finally:
+        runner.close()
 
 
 @pytest.mark.parametrize("layout", ["table", "bin"])
@@ -46,23 +66,11 @@ def test_round_bodies_lying_on_their_side_stay_where_the_frame_saw_them(layout):
 def test_an_object_that_moves_before_the_hand_descends_fails_as_moved_not_as_a_collision():
     """Where a scene is not at rest after all, the trials say so instead of blaming the grasp."""
     cube = ObjectSpec("simple/cube_4", parts=(Part("box", half_extents=(0.02, 0.02, 0.02)),))
-    runner = TrialRunner(None, [cube], TrialConfig(robot="floating"))
-    try:
-        physics = runner.physics
-        scene = build_scene(physics, runner.loader, [cube], np.random.default_rng(0))
-        body = scene.objects[0].body
-        robot = make_robot("floating", physics)
-        start = physics.pose(body)
-        grasp = oracle_grasp(physics, body, robot.base)
-        request = {"intrinsics": {"fx": 474, "fy": 471, "cx": 320, "cy": 240},
-                   "extrinsics": (np.linalg.inv(robot.base.matrix()) @ look_at_pose(np.zeros(3), 0.45)).tolist()}
-        g = parse_grasp(grasp_response(grasp, request)["grasps"][0])
+    with _oracle_grasp_on(cube, "floating") as (runner, robot, body, start, g):
         x, y, z = start.position
-        physics.set_pose(body, Pose((x + 0.03, y, z), start.orientation))  # pushed away after the frame was taken
+        runner.physics.set_pose(body, Pose((x + 0.03, y, z), start.orientation))  # pushed away after the frame
         record = {"success": False, "centre_on_object": True,
                   **runner.execute(robot, body, g, table_z_in_base(robot), start)}
-    finally:
-        runner.close()
     assert record["moved_before_descent_m"] > PUSH_M and not record["success"]
     assert failure_cause(record) == "moved"
 
@@ -74,23 +82,11 @@ def test_a_finger_that_comes_down_on_the_object_is_a_collision_not_a_slip(robot_
     down on its top and press it into the table without pushing it aside; the failure is the fingers', a
     `collision`, where it had read as a `slipped` grasp (the jaws touch the bar when they close)."""
     bar = ObjectSpec("simple/bar", parts=(Part("box", half_extents=(0.05, 0.012, 0.012)),))
-    runner = TrialRunner(None, [bar], TrialConfig(robot=robot_kind))
-    try:
-        physics = runner.physics
-        scene = build_scene(physics, runner.loader, [bar], np.random.default_rng(0))
-        body = scene.objects[0].body
-        robot = make_robot(robot_kind, physics)
-        start = physics.pose(body)
-        grasp = oracle_grasp(physics, body, robot.base)
-        request = {"intrinsics": {"fx": 474, "fy": 471, "cx": 320, "cy": 240},
-                   "extrinsics": (np.linalg.inv(robot.base.matrix()) @ look_at_pose(np.zeros(3), 0.45)).tolist()}
-        g = parse_grasp(grasp_response(grasp, request)["grasps"][0])
+    with _oracle_grasp_on(bar, robot_kind) as (runner, robot, body, start, g):
         if turned:
             quarter = Rotation.from_euler("z", 90, degrees=True) * Rotation.from_quat(start.orientation)
-            physics.set_pose(body, Pose(start.position, tuple(quarter.as_quat())))
+            runner.physics.set_pose(body, Pose(start.position, tuple(quarter.as_quat())))
         record = {"centre_on_object": True, **runner.execute(robot, body, g, table_z_in_base(robot), start)}
-    finally:
-        runner.close()
     assert record["finger_on_top"] == turned
     assert record["success"] != turned
     assert failure_cause(record) == ("collision" if turned else None)
