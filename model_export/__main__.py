@@ -26,7 +26,7 @@ def cmd_train(args: argparse.Namespace) -> None:
 
     cfg = TrainConfig(
         data=args.data, mode=args.mode, out=args.out, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-        arch=args.arch, seed=args.seed, split=args.split, extend_split=args.extend_split, split_kind=args.split_kind,
+        arch=args.arch, seed=args.seed, split=args.split, split_within_data=args.split_within_data, extend_split=args.extend_split, split_kind=args.split_kind,
         extra_data=tuple(args.extra_data),
         layout=args.layout, resume=args.resume, max_steps=args.max_steps, val_every=args.val_every,
         checkpoint_every=args.checkpoint_every, threads=args.threads, workers=args.workers,
@@ -138,6 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
                             "keep their side, new objects are split by --seed (to go on training a model on more data)")
     split.add_argument("--split-kind", choices=["image", "object"], default="image",
                        help="how to make the split: image-wise or object-wise 80/20")
+    p.add_argument("--split-within-data", action="store_true",
+                   help="with --split: use the split's images that DATA holds (a smaller generation of the same "
+                        "seeded data, e.g. its first 1,200 images); without it a missing image is an error")
     p.add_argument("--extra-data", nargs="+", default=[], metavar="DIR",
                    help="more datasets whose images only train (e.g. cluttered scenes of the same object pool): an "
                         "image showing any object of the split's validation or test images is left out")

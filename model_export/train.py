@@ -51,6 +51,7 @@ class TrainConfig:
     arch: str = "ugnet_v2"
     seed: int = 0
     split: str | None = None
+    split_within_data: bool = False  # use the split's images that `data` holds (Split.within), not all of them
     extend_split: str | None = None  # an object-wise split of an earlier, smaller generation of the data
     extra_data: tuple[str, ...] = ()  # more datasets for training only (splits.training_only: no held-out object)
     split_kind: str = "image"
@@ -200,6 +201,7 @@ def train(cfg: TrainConfig) -> dict[str, Any]:
         split = Split(**state["split"])
     elif cfg.split:
         split = Split.load(cfg.split)
+        split = split.within(samples) if cfg.split_within_data else split
     elif cfg.extend_split:
         split = extend_split(Split.load(cfg.extend_split), samples, cfg.seed)
     else:

@@ -141,13 +141,14 @@ def frame_grasps(outputs: dict[str, np.ndarray], model: LoadedModel, view: View,
                  gripper: Gripper, window_px: int) -> tuple[list[PixelGrasp], list[dict]]:
     """The network's maps -> the response's grasps and their frame-pixel grasps: the best valid ones first (up to
     top_k), then, unless invalid ones are dropped, the best invalid ones to fill top_k. Candidates are decoded in
-    ranking order until top_k valid ones are found or the pool is spent; non-finite ones are skipped."""
+    ranking order until top_k valid ones are found or the pool is spent, the relief's own peaks only while none is
+    valid (`service.postprocess.candidates`); non-finite ones are skipped."""
     m, options = model.manifest, frame.request.options
-    found = candidates(outputs["q"][0, 0], outputs["cos2"][0, 0], outputs["sin2"][0, 0], outputs["width"][0, 0],
-                       m.postprocess, max(options.top_k, PEAK_POOL), options.min_quality,
-                       m.preprocess.model_px_per_m, view=view, gripper=gripper)
     valid: list[tuple[PixelGrasp, dict]] = []
     invalid: list[tuple[PixelGrasp, dict]] = []
+    found = candidates(outputs["q"][0, 0], outputs["cos2"][0, 0], outputs["sin2"][0, 0], outputs["width"][0, 0],
+                       m.postprocess, max(options.top_k, PEAK_POOL), options.min_quality,
+                       m.preprocess.model_px_per_m, view=view, gripper=gripper, look_further=lambda: not valid)
     for g in found:
         if not np.isfinite([g.u, g.v, g.angle, g.width_px]).all():
             continue

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass
 
 import cv2
@@ -189,14 +189,17 @@ def candidates(
     height_m: np.ndarray | None = None,
     view: View | None = None,
     gripper: Gripper = DEFAULT_GRIPPER,
+    look_further: Callable[[], bool] = lambda: False,
 ) -> Iterator[PixelGrasp]:
     """Grasps, best first, decoded one at a time as the caller asks (so a caller that wants one valid grasp pays
     for the few it looks at, not the whole pool).
 
     Grasps are the peaks of Q smoothed with `select_sigma` (where set; else `q_sigma`): a wider Gaussian prefers the
     middle of a region of good grasps, which tolerates the robot's position error, to a lone spike at an object's
-    corner; `ranking` is that smoothed Q and orders them. Where none of those peaks gives a valid grasp, the peaks
-    of Q itself on the relief follow (`_peaks_on_relief`), in their own order. Quality is Q smoothed with `q_sigma`
+    corner; `ranking` is that smoothed Q and orders them. Once those peaks are spent, the peaks of Q itself on the
+    relief follow (`_peaks_on_relief`), in their own order, where there is a view and `look_further()` says so:
+    serving asks for them while it has no valid grasp, which only the caller can tell (the opening a request allows
+    and its workspace are judged in the base frame). Quality is Q smoothed with `q_sigma`
     there, read through the calibration where the manifest has one (`PostprocessConfig.quality`), in [0, 1];
     `min_quality` applies to it. Metric models need `px_per_m` (`PreprocessConfig.model_px_per_m`) for the width in
     model pixels at the reference depth; with `cfg.measure_width` they also need the heights above the support to
@@ -221,13 +224,12 @@ def candidates(
         picked = np.where(cv2.dilate(walls.astype(np.uint8), WALL_EDGE) > 0, np.float32(0), q)
     ranked = _blur(picked, sigma)
     primary = find_peaks(ranked, pool, -np.inf, cfg.nms_radius_px)
-    found_valid = False
 
-    def more_where_none_was_valid() -> Iterator[tuple[int, int]]:
-        if view is not None and not found_valid:  # validity is the view's: evaluation never looks further
+    def more_when_asked() -> Iterator[tuple[int, int]]:
+        if view is not None and look_further():  # evaluation scores the network's own peaks alone
             yield from _peaks_on_relief(picked, view.height_m, primary, cfg, pool)
 
-    for r, c in itertools.chain(primary, more_where_none_was_valid()):
+    for r, c in itertools.chain(primary, more_when_asked()):
         quality = cfg.quality(ranked[r, c] if cfg.select_sigma is None else _smoothed_at(q, r, c, cfg.q_sigma))
         if quality < min_quality:
             continue
@@ -255,7 +257,6 @@ def candidates(
             reason = view_reason(view, u, v, float(angle), chord, gripper, px_per_m, walls)
         elif view is not None and not view.support.found:
             reason = "no_support"
-        found_valid = found_valid or reason is None
         yield PixelGrasp(u=u, v=v, angle=float(angle), width_px=width_px, quality=quality, width_m=width_m,
                          ranking=float(ranked[r, c]), reason=reason, end_depths_m=end_depths)
 

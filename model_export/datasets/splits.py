@@ -40,6 +40,12 @@ class Split:
             raise ValueError(f"{len(missing)} {subset} images of the split are not in the dataset, e.g. {missing[0]}")
         return [by_id[i] for i in self.ids(subset)]
 
+    def within(self, samples: list[GraspSample]) -> Split:
+        """The same split, of the images `samples` holds: a smaller generation of the same seeded data has the
+        first images of a larger one (scenes are drawn per scene), so every image keeps its side."""
+        present = {sample.image_id for sample in samples}
+        return Split(self.kind, self.seed, *([i for i in self.ids(s) if i in present] for s in SUBSETS))
+
     def summary(self) -> dict:
         return {"kind": self.kind, "seed": self.seed, **{s: len(self.ids(s)) for s in SUBSETS}}
 

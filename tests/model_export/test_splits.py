@@ -51,6 +51,16 @@ def test_selecting_images_missing_from_the_data_fails(samples):
         split.select(samples, "train")
 
 
+def test_a_split_within_a_smaller_generation_keeps_each_image_on_its_side(samples):
+    split = make_split(samples, "object", seed=0)
+    first = samples[:12]
+    within = split.within(first)
+    for subset in ("train", "val", "test"):
+        assert within.ids(subset) == [i for i in split.ids(subset) if i in {s.image_id for s in first}]
+    assert sorted(within.train + within.val + within.test) == sorted(s.image_id for s in first)
+    assert [s.image_id for s in within.select(first, "train")] == within.train
+
+
 def test_an_extended_split_keeps_old_objects_on_their_side_and_splits_the_new_ones(samples):
     base_samples = samples[:15]
     base = make_split(base_samples, "object", seed=0)

@@ -1,18 +1,25 @@
 """When no peak of the selection map (Q smoothed widely, `select_sigma`) gives a valid grasp — a heap seen from afar
 holds only a few such peaks, and the fingers of each may land on a neighbour — the peaks of Q itself on the relief
-are tried next; where a valid grasp was found they are not (their sharper peaks sit on edges more often)."""
+are tried next; where a valid grasp was found they are not (their sharper peaks sit on edges more often). Valid is
+the whole response's: the view's rules and the base frame's."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
+import pytest
 
+from service.body import parse_body
+from service.geometry import Pinhole, rigid_transform
 from service.manifest import Manifest
+from service.pipeline import Frame, frame_grasps, model_input
 from service.postprocess import candidates
 from service.preprocess import choose_crop, preprocess_view
-from service.settings import DEFAULT_MODEL_DIR
-from tests.real_scenes import FX, FY, Box, Scene, camera_pose, render_depth
+from service.registry import Registry
+from service.settings import DEFAULT_MODEL_DIR, Settings
+from tests.real_scenes import CX, CY, FX, FY, HEIGHT, INTRINSICS, WIDTH, Box, Scene, camera_pose, render_depth
 
 MANIFEST = Manifest.load(DEFAULT_MODEL_DIR / "ugnet_depth.json")
 PRE, POST = MANIFEST.preprocess, MANIFEST.postprocess
@@ -46,7 +53,12 @@ def box_centre(view) -> tuple[float, float]:
 
 
 def decoded(view, q_maps) -> list:
-    return list(candidates(*q_maps, POST, 64, 0.0, PRE.model_px_per_m, view=view))
+    """The candidates as serving draws them: the relief's peaks while none so far is valid."""
+    found: list = []
+    for g in candidates(*q_maps, POST, 64, 0.0, PRE.model_px_per_m, view=view,
+                        look_further=lambda: all(g.reason is not None for g in found)):
+        found.append(g)
+    return found
 
 
 def test_a_grasp_between_the_smoothed_peaks_is_found_when_none_of_them_is_valid():
@@ -72,3 +84,34 @@ def test_no_sharper_peaks_are_looked_for_once_a_smoothed_peak_is_valid():
     found = decoded(view, q_maps)
     valid = [g for g in found if g.reason is None]
     assert valid and all(math.hypot(g.v - other_row, g.u - other_col) < 20 for g in valid)
+
+
+@pytest.fixture(scope="module")
+def depth_model():
+    registry = Registry.load(DEFAULT_MODEL_DIR, Settings(model_dir=DEFAULT_MODEL_DIR, warmup_runs=0))
+    return registry.models["ugnet_depth"]
+
+
+def test_the_relief_is_searched_when_the_only_grasp_valid_in_the_view_is_too_wide_for_the_request(depth_model):
+    """Validity is also the base frame's (the opening asked for, the workspace): a peak the view finds executable
+    but the request's gripper cannot open to must not stop the search, or a heap returns no grasp at all."""
+    wide, small = Box(0.5, 0.0, 0.07, 0.04), Box(0.5, 0.045, 0.03, 0.03)  # 1 cm apart along y
+    T = camera_pose((0.5, 0.0, 0.0), 0.45)
+    depth = render_depth(Scene([wide, small]), T)
+    body = {"depth": {"data": "", "encoding": "png"}, "intrinsics": INTRINSICS, "extrinsics": T.tolist(),
+            "options": {"top_k": 3, "model": "ugnet_depth", "max_width_m": 0.06}}
+    req = parse_body(json.dumps(body).encode(), b"application/json")
+    frame = Frame(depth, None, Pinhole(FX, FY, CX, CY, WIDTH, HEIGHT), rigid_transform(T.tolist()), req)
+    _, view = model_input(frame, depth_model)
+    rows, cols = np.nonzero(view.height_m > 0.02)
+    top = rows < rows.min() + 0.03 * PRE.model_px_per_m  # the small box is the upper one in the image (+y)
+    row, col = rows[~top].mean(), cols[~top].mean()
+    small_row, small_col = rows[top].mean(), cols[top].mean()
+    # the smoothed map's one peak is on the wide box; a sharp peak of Q sits on the small box, on its slope
+    q_maps = maps(view, [(row, col, 25.0, 0.8), (small_row, small_col, 2.0, 0.9)])
+    outputs = {name: m[None, None] for name, m in zip(("q", "cos2", "sin2", "width"), q_maps, strict=True)}
+    grasps = frame_grasps(outputs, depth_model, view, frame, req.options.gripper_geometry(), 5)[1]
+    assert grasps[0]["valid"], [g["reason"] for g in grasps]
+    assert grasps[0]["robot"]["y"] == pytest.approx(small.y, abs=0.01)
+    assert grasps[0]["robot"]["width_m"] == pytest.approx(small.size_x, abs=0.005)
+    assert any(g["reason"] == "too_wide" for g in grasps)
