@@ -26,7 +26,8 @@ def cmd_train(args: argparse.Namespace) -> None:
 
     cfg = TrainConfig(
         data=args.data, mode=args.mode, out=args.out, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr,
-        arch=args.arch, seed=args.seed, split=args.split, split_within_data=args.split_within_data, extend_split=args.extend_split, split_kind=args.split_kind,
+        arch=args.arch, seed=args.seed, split=args.split, split_within_data=args.split_within_data,
+        extend_split=args.extend_split, split_kind=args.split_kind,
         extra_data=tuple(args.extra_data),
         layout=args.layout, resume=args.resume, max_steps=args.max_steps, val_every=args.val_every,
         checkpoint_every=args.checkpoint_every, threads=args.threads, workers=args.workers,
