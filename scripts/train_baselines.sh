@@ -10,7 +10,7 @@
 # generation of the same seeded data, e.g. `python -m sim_harness dataset --out data/synth --images 1200 --seed 2026
 # --antipodal 96 --random 24`), where the shipped models' 4,000 were not generated; without the object-wise test
 # set (data/synth_test_objects) its evaluation and the sim-verified rate are left out, and say so.
-# Knobs (environment): ARCHS (which baselines, in order), STEPS_GGCNN2, STEPS_GRCONVNET, IMAGES, TRIALS (per
+# Knobs (environment): ARCHS (which baselines, in order), STEPS_GGCNN2, STEPS_GRCONVNET, IMAGES, BF16, TRIALS (per
 # height; 0: none), VERIFY_IMAGES (sim-verified test images), CLUTTER_SETS and CLUTTER_SCENES (scripts/run_clutter.sh's
 # SETS and SCENES; empty: none), CLUTTER_ROUNDS, SEED.
 set -euo pipefail
@@ -20,6 +20,7 @@ SEED=${SEED:-2026}
 STEPS_GGCNN2=${STEPS_GGCNN2:-3600}
 STEPS_GRCONVNET=${STEPS_GRCONVNET:-3600}
 IMAGES=${IMAGES:-4000}
+BF16=${BF16:-1}  # 0 on a CPU without bf16 arithmetic (AVX2 only), where autocast is ~8x slower than float32
 TRIALS=${TRIALS:-100}
 VERIFY_IMAGES=${VERIFY_IMAGES:-1000}
 CLUTTER_SETS=${CLUTTER_SETS-"test adversarial"}
@@ -29,8 +30,9 @@ ARCHS=${ARCHS:-ggcnn2 grconvnet}
 DATA=data/synth
 OBJECT_TEST=data/synth_test_objects
 TRAIN=(--data "$DATA" --mode rgbd --split model_export/splits/synth_object_4000.json --seed "$SEED" --epochs 1000
-       --batch-size 8 --train-crop 160 --bf16 --val-every 750 --lr-schedule cosine --resume --width-weight 10)
+       --batch-size 8 --train-crop 160 --val-every 750 --lr-schedule cosine --resume --width-weight 10)
 if [ "$IMAGES" -lt 4000 ]; then TRAIN+=(--split-within-data); fi
+if [ "$BF16" = 1 ]; then TRAIN+=(--bf16); fi
 
 baseline() {  # ARCH STEPS [train flags...]
   local arch=$1 steps=$2 run=runs/baselines/$1
