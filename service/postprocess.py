@@ -199,8 +199,8 @@ def candidates(
     corner; `ranking` is that smoothed Q and orders them. Once those peaks are spent, the peaks of Q itself on the
     relief follow (`_peaks_on_relief`), in their own order, where there is a view and `look_further()` says so:
     serving asks for them while it has no valid grasp, which only the caller can tell (the opening a request allows
-    and its workspace are judged in the base frame). Quality is Q smoothed with `q_sigma`
-    there, read through the calibration where the manifest has one (`PostprocessConfig.quality`), in [0, 1];
+    and its workspace are judged in the base frame). Quality is Q smoothed with `q_sigma` at the grasp's peak, read
+    through the calibration where the manifest has one (`PostprocessConfig.quality`), in [0, 1];
     `min_quality` applies to it. Metric models need `px_per_m` (`PreprocessConfig.model_px_per_m`) for the width in
     model pixels at the reference depth; with `cfg.measure_width` they also need the heights above the support to
     measure the chord in: the `view` (serving: unclipped, with what was seen, and each grasp's `reason` from
