@@ -1,5 +1,5 @@
-"""The service tests' models (tiny_depth and tiny_rgbd from tests/tiny_models.py), a synthetic scene, and the
-request builders, for test modules as the `kit` fixture.
+"""The service tests' models (tiny_depth and tiny_rgbd from tests/tiny_models.py; `registry`: the shipped ones), a
+synthetic scene, and the request builders, for test modules as the `kit` fixture.
 
 The tiny models' Q map is 1 - normalised depth (nearest surface best), so a box on a table attracts the grasp
 like a trained network would; `kit.build_model(..., q=kit.peak_map(...))` models output fixed maps for exact
@@ -19,7 +19,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from service.app import create_app
-from service.settings import Settings
+from service.registry import Registry
+from service.settings import DEFAULT_MODEL_DIR, Settings
 from tests.tiny_models import build_model, peak_map
 
 
@@ -29,6 +30,12 @@ def model_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     build_model(directory, "tiny_depth", "depth")
     build_model(directory, "tiny_rgbd", "rgbd")
     return directory
+
+
+@pytest.fixture(scope="session")
+def registry() -> Registry:
+    """The shipped models, loaded once, for tests that run the pipeline's stages on them directly."""
+    return Registry.load(DEFAULT_MODEL_DIR, Settings(model_dir=DEFAULT_MODEL_DIR, warmup_runs=0))
 
 
 def make_client(model_dir: Path, **overrides) -> TestClient:

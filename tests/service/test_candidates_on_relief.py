@@ -17,8 +17,7 @@ from service.manifest import Manifest
 from service.pipeline import Frame, frame_grasps, model_input
 from service.postprocess import candidates
 from service.preprocess import choose_crop, preprocess_view
-from service.registry import Registry
-from service.settings import DEFAULT_MODEL_DIR, Settings
+from service.settings import DEFAULT_MODEL_DIR
 from tests.real_scenes import CX, CY, FX, FY, HEIGHT, INTRINSICS, WIDTH, Box, Scene, camera_pose, render_depth
 
 MANIFEST = Manifest.load(DEFAULT_MODEL_DIR / "ugnet_depth.json")
@@ -86,13 +85,7 @@ def test_no_sharper_peaks_are_looked_for_once_a_smoothed_peak_is_valid():
     assert valid and all(math.hypot(g.v - other_row, g.u - other_col) < 20 for g in valid)
 
 
-@pytest.fixture(scope="module")
-def depth_model():
-    registry = Registry.load(DEFAULT_MODEL_DIR, Settings(model_dir=DEFAULT_MODEL_DIR, warmup_runs=0))
-    return registry.models["ugnet_depth"]
-
-
-def test_the_relief_is_searched_when_the_only_grasp_valid_in_the_view_is_too_wide_for_the_request(depth_model):
+def test_the_relief_is_searched_when_the_only_grasp_valid_in_the_view_is_too_wide_for_the_request(registry):
     """Validity is also the base frame's (the opening asked for, the workspace): a peak the view finds executable
     but the request's gripper cannot open to must not stop the search, or a heap returns no grasp at all."""
     wide, small = Box(0.5, 0.0, 0.07, 0.04), Box(0.5, 0.045, 0.03, 0.03)  # 1 cm apart along y
@@ -102,6 +95,7 @@ def test_the_relief_is_searched_when_the_only_grasp_valid_in_the_view_is_too_wid
             "options": {"top_k": 3, "model": "ugnet_depth", "max_width_m": 0.06}}
     req = parse_body(json.dumps(body).encode(), b"application/json")
     frame = Frame(depth, None, Pinhole(FX, FY, CX, CY, WIDTH, HEIGHT), rigid_transform(T.tolist()), req)
+    depth_model = registry.models["ugnet_depth"]
     _, view = model_input(frame, depth_model)
     rows, cols = np.nonzero(view.height_m > 0.02)
     top = rows < rows.min() + 0.03 * PRE.model_px_per_m  # the small box is the upper one in the image (+y)

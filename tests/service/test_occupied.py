@@ -14,8 +14,6 @@ from service.body import parse_body
 from service.geometry import Pinhole, rigid_transform
 from service.occupied import GRID_PX, infer_window, occupied_window, view_window
 from service.pipeline import Frame, frame_grasps, infer_view, model_input
-from service.registry import Registry
-from service.settings import DEFAULT_MODEL_DIR, Settings
 from tests.real_scenes import CX, CY, FX, FY, HEIGHT, INTRINSICS, WIDTH, Box, Scene, camera_pose, render_depth
 
 
@@ -64,11 +62,6 @@ def test_the_network_sees_only_the_window_and_its_maps_land_in_zero_maps_of_the_
     assert maps["q"].shape == (1, 1, 96, 128) and maps["q"].sum() == 32 * 48
     assert maps["q"][0, 0, 16:48, 32:80].all()
     assert infer_window(infer, x, None)["q"].shape == (1, 1, 96, 128) and seen[1].shape == (1, 4, 96, 128)
-
-
-@pytest.fixture(scope="module")
-def registry():
-    return Registry.load(DEFAULT_MODEL_DIR, Settings(model_dir=DEFAULT_MODEL_DIR, warmup_runs=0))
 
 
 @pytest.mark.parametrize("name", ["ugnet_depth", "ugnet_depth_int8"])
