@@ -1,4 +1,4 @@
-"""Command line: python -m model_export {params,train,evaluate,export} --help."""
+"""Command line: python -m model_export {params,train,evaluate,export,held-out,...} --help."""
 from __future__ import annotations
 
 import argparse
@@ -103,6 +103,15 @@ def cmd_optimise(args: argparse.Namespace) -> None:
                   f"{result['sha256'][:12]}... recorded in its manifest")
         else:
             print(f"{path}: nothing to rewrite")
+
+
+def cmd_held_out(args: argparse.Namespace) -> None:
+    from model_export.datasets import load_dataset
+    from model_export.datasets.splits import Split, held_out_objects
+
+    objects = sorted(held_out_objects(Split.load(args.split), load_dataset(args.data)))
+    Path(args.out).write_text(json.dumps(objects, indent=1))
+    print(f"{len(objects)} objects of the split's validation and test images in {args.data}: wrote {args.out}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -226,6 +235,15 @@ def build_parser() -> argparse.ArgumentParser:
                                    "sha256 in NAME.json. New exports and int8 variants are written this way already.")
     p.add_argument("--onnx", nargs="+", required=True, type=Path, help="models to rewrite, e.g. service/models/*.onnx")
     p.set_defaults(func=cmd_optimise)
+
+    p = sub.add_parser("held-out", help="the objects of a split's validation and test images, as a JSON list",
+                       description="Write the ids of every object the split's validation or test images show, for "
+                                   "`sim_harness dataset --exclude-objects`: extra training data (e.g. clutter) "
+                                   "drawn without them joins the split's training side whole.")
+    p.add_argument("--data", required=True, help="the split's dataset folder")
+    p.add_argument("--split", required=True, type=Path, help="split JSON")
+    p.add_argument("--out", required=True, type=Path, help="JSON list to write")
+    p.set_defaults(func=cmd_held_out)
 
     from model_export import quantize, triton
 

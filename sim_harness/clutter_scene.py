@@ -146,4 +146,5 @@ def build_clutter(physics: Physics, loader: ObjectLoader, pool: Sequence[ObjectS
             else:
                 physics.remove_body(obj.body)
         if kept:
-            return Scene(table, kept, np.mean([physics.pose(o.body).position[:2] for o in kept], axis=0))
+            centre = np.mean([physics.pose(o.body).position[:2] for o in kept], axis=0)
+            return Scene(table, kept, centre, arrangement=kind)

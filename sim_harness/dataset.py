@@ -15,6 +15,12 @@ bright surfaces facing the camera lose depth as a stereo camera's do, and the ha
 join the objects. The layout is drawn from (seed, s, 0), apart from the scene's own draws, so a table-only
 dataset is what it was before layouts existed.
 
+For clutter (`--arrangements pile packed --clutter 3 10`) a scene is built as the clutter benchmark builds its
+rounds (`clutter_scene.py`: a heap dropped from a lifted box, or objects packed upright side by side) on the plain
+table, and its labels know the neighbours: a candidate whose fingers touch another object, or that lifts two, is a
+negative (`labelling.py`). The arrangement is drawn after the layout from the same generator, and only when there
+are several to draw from, so a dropped-objects dataset is what it was before arrangements existed.
+
 Image i is view i % K of scene i // K; scene s is drawn from the seed sequence (seed, s) alone and view k from
 (seed, s, k + 1), so the dataset is the same whatever the worker count, and a rerun regenerates only scenes with
 a missing view, identically. Layout per image n = 100 + i in folder f"{n // 100:02d}": pcd{n}r.png, d.tiff
@@ -43,6 +49,7 @@ from service.camera import Pinhole
 from service.postprocess import wrap_angle
 from sim_harness.camera import CameraConfig, Frame, deproject, look_at_pose, project, render
 from sim_harness.catalogue import ObjectSpec, object_set
+from sim_harness.clutter_scene import SCENE_KINDS, ClutterSceneConfig, build_clutter
 from sim_harness.grasp_sampling import ImageGrasp, SamplingConfig, sample_candidates
 from sim_harness.gripper import Gripper, GripperConfig
 from sim_harness.labelling import ExecutionConfig, Labels, label_grasps
@@ -51,8 +58,9 @@ from sim_harness.objects import ObjectLoader, TextureBank
 from sim_harness.physics import Physics
 from sim_harness.scene import PLAIN_TABLE, SIDES, Bin, Layout, Scene, SceneConfig, build_scene, edge_layout
 
-GENERATOR_VERSION = "2.2.0"  # 2.2: supports resist rolling, scenes settle at rest
+GENERATOR_VERSION = "2.3.0"  # 2.2: supports resist rolling, scenes settle at rest; 2.3: piles, packed, neighbours
 LAYOUTS = ("table", "table_edge", "bin")
+ARRANGEMENTS = ("drop", *SCENE_KINDS)  # objects dropped onto the layout's support, or a clutter benchmark scene
 FIRST_IMAGE = 100  # Cornell numbers its images from pcd0100
 SUFFIXES = ("r.png", "d.tiff", "d_clean.tiff", "mask.png", "cpos.txt", "cneg.txt", "meta.json")
 TIFF_FLAGS = [cv2.IMWRITE_TIFF_COMPRESSION, cv2.IMWRITE_TIFF_COMPRESSION_ADOBE_DEFLATE,
@@ -108,6 +116,7 @@ def parse_layouts(text: str) -> tuple[tuple[str, float], ...]:
 @dataclass(frozen=True)
 class GeneratorConfig:
     objects: str = "train"
+    exclude_objects: tuple[str, ...] = ()  # ids left out of the set
     views_per_scene: int = 8
     heights_m: tuple[float, float] = (0.30, 0.65)
     tilt_max_deg: float = 10.0
@@ -118,12 +127,22 @@ class GeneratorConfig:
     retests: int = 3  # perturbed re-tests of positives and of negatives per scene
     scene: SceneConfig = field(default_factory=SceneConfig)
     layouts: LayoutConfig = field(default_factory=LayoutConfig)
+    arrangements: tuple[str, ...] = ("drop",)  # drawn per scene, equally likely; pile and packed stand on the table
     texture_kinds: int = 4
     sampling: SamplingConfig = field(default_factory=lambda: SamplingConfig(antipodal=128, random=32))
     trial: ExecutionConfig = field(default_factory=ExecutionConfig)
     gripper: GripperConfig = field(default_factory=GripperConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
+
+
+def generator_pool(cfg: GeneratorConfig) -> list[ObjectSpec]:
+    """The object set the scenes draw from, without the excluded ids."""
+    excluded = set(cfg.exclude_objects)
+    pool = [spec for spec in object_set(cfg.objects) if spec.object_id not in excluded]
+    if not pool:
+        raise ValueError(f"--exclude-objects leaves no object of the set {cfg.objects!r}")
+    return pool
 
 
 def image_stem(out: Path, index: int) -> Path:
@@ -209,8 +228,16 @@ def settle_scene(physics: Physics, loader: ObjectLoader, pool: Sequence[ObjectSp
     """Scene `scene_index` of a dataset, settled, and the generator its labels go on drawing from: what `verify`
     rebuilds to execute grasps in the scene an image shows."""
     rng = np.random.default_rng([seed, scene_index])
-    layout = cfg.layouts.draw(np.random.default_rng([seed, scene_index, 0]), cfg.scene.table_half_size_m)
-    return build_scene(physics, loader, pool, rng, textures, cfg.scene, layout), rng
+    layout_rng = np.random.default_rng([seed, scene_index, 0])
+    layout = cfg.layouts.draw(layout_rng, cfg.scene.table_half_size_m)
+    arrangement = cfg.arrangements[int(layout_rng.integers(len(cfg.arrangements)))] \
+        if len(cfg.arrangements) > 1 else cfg.arrangements[0]
+    if arrangement == "drop":
+        return build_scene(physics, loader, pool, rng, textures, cfg.scene, layout), rng
+    low, high = cfg.scene.objects_per_scene
+    count = int(rng.integers(low, high + 1))
+    return build_clutter(physics, loader, pool, arrangement, count, rng, textures,
+                         ClutterSceneConfig(scene=cfg.scene)), rng
 
 
 class SceneGenerator:
@@ -221,7 +248,7 @@ class SceneGenerator:
         self.physics = Physics()
         self.loader = ObjectLoader()
         self.textures = TextureBank(kinds=cfg.texture_kinds)
-        self.pool = object_set(cfg.objects)
+        self.pool = generator_pool(cfg)
 
     def close(self) -> None:
         self.loader.close()
@@ -273,6 +300,7 @@ class SceneGenerator:
         write_json_atomic(scene_path(out, scene_index), {
             "scene": scene_index, "seed": seed, "object_ids": scene.object_ids, "object_set": cfg.objects,
             "layout": {"kind": scene.layout.kind, **json.loads(json.dumps(asdict(scene.layout)))},
+            "arrangement": scene.arrangement,
             "label_view": {"intrinsics": asdict(label_frame.intrinsics),
                            "T_base_camera": label_frame.T_base_camera.tolist()},
             "candidates": {k: sum(g.kind == k for g in labels.grasps) for k in ("antipodal", "random")},
@@ -449,6 +477,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="what scenes stand in, with weights: table, table_edge (the edge 4-12 cm from the "
                              "objects, the floor 40-90 cm below in view), bin (an open bin, 18-34 cm inside, walls "
                              "4-12 cm), e.g. table=0.4,table_edge=0.3,bin=0.3 (default: table)")
+    parser.add_argument("--exclude-objects", type=Path,
+                        help="JSON list of object ids left out of the object set (e.g. a training split's held-out "
+                             "objects, `python -m model_export held-out`)")
+    parser.add_argument("--arrangements", nargs="+", choices=ARRANGEMENTS, default=("drop",),
+                        help="how a scene's objects are placed, drawn per scene: drop (onto the layout, default), "
+                             "pile (a heap dropped from a box lifted away) or packed (upright side by side), as the "
+                             "clutter benchmark builds them, on the plain table; --clutter gives the count")
     parser.add_argument("--glare", type=float, default=NoiseConfig().glare_at_ref,
                         help="glare holes in the depth of bright surfaces facing the camera, seeds per pixel at "
                              "50 cm (e.g. 0.002; default 0: none)")
@@ -461,10 +496,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
     return GeneratorConfig(
-        objects=args.objects, views_per_scene=args.views, heights_m=tuple(args.heights), tilt_max_deg=args.tilt_deg,
+        objects=args.objects,
+        exclude_objects=tuple(json.loads(args.exclude_objects.read_text())) if args.exclude_objects else (),
+        views_per_scene=args.views, heights_m=tuple(args.heights), tilt_max_deg=args.tilt_deg,
         retests=args.retests,
         scene=SceneConfig(objects_per_scene=tuple(args.clutter), table_texture_probability=args.table_textures),
-        layouts=LayoutConfig(weights=tuple(args.layouts)), texture_kinds=args.texture_kinds,
+        layouts=LayoutConfig(weights=tuple(args.layouts)), arrangements=tuple(args.arrangements),
+        texture_kinds=args.texture_kinds,
         noise=NoiseConfig(glare_at_ref=args.glare),
         sampling=SamplingConfig(antipodal=args.antipodal, random=args.random),
     )
@@ -472,7 +510,7 @@ def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
 
 def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
-    object_set(cfg.objects)  # fail before starting workers if the set does not exist
+    generator_pool(cfg)  # fail before starting workers if the set does not exist or nothing is left of it
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     curve = noise_curve(np.linspace(0.25, 0.70, 10), cfg.camera.intrinsics, seed=args.seed, cfg=cfg.noise)

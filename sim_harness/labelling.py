@@ -3,7 +3,10 @@
 Each trial restores the saved state of the scene, so trials are independent and the scene the camera
 saw is the scene every candidate meets. A trial approaches along the camera's optical axis, closes
 with force control, lifts 10 cm, shakes for 0.5 s and succeeds when an object is still lifted and
-touching a pad. The perturbation re-test (+-2 mm, +-5 deg) measures how trustworthy the labels are:
+touching a pad. In a scene of several objects the fingers must meet one object alone: a grasp whose fingers
+touch a neighbour (at the end of the descent or after closing), or that lifts one with its target, fails as
+`neighbour`, because a robot that drives its fingers into the next object or takes two at once has not made the
+grasp it planned. The perturbation re-test (+-2 mm, +-5 deg) measures how trustworthy the labels are:
 a label that flips under a tremor the robot itself has would mislead training.
 """
 from __future__ import annotations
@@ -41,7 +44,8 @@ class ExecutionConfig:
     empty_opening_m: float = 0.002  # pads closer than this after closing: nothing between them
 
 
-FAILURES = ("empty", "dropped", "shaken_off")  # closed on nothing, lost while lifting, lost while shaken
+# closed on nothing, touched or lifted a second object, lost while lifting, lost while shaken
+FAILURES = ("empty", "neighbour", "dropped", "shaken_off")
 
 
 @dataclass(frozen=True)
@@ -77,13 +81,20 @@ def execute_grasp(physics: Physics, gripper: Gripper, tcp: Pose, opening_m: floa
     start_z = {b: physics.pose(b).position[2] for b in bodies}
     gripper.reset(Pose(tuple(target - cfg.pregrasp_m * R[:, 2]), tcp.orientation), opening_m)
     gripper.move_to(tcp, cfg.descend_s)
+    struck = _touched(gripper, bodies)
     opening = gripper.close(cfg.close_s)
-    if opening < cfg.empty_opening_m or not any(any(gripper.touching(b)) for b in bodies):
+    held = _touched(gripper, bodies)
+    if opening < cfg.empty_opening_m or not held:
         return TrialResult(False, -1, opening, "empty")
+    if len(struck | held) > 1:
+        return TrialResult(False, -1, opening, "neighbour")
     lifted = target + np.array([0.0, 0.0, cfg.lift_m])
     gripper.move_to(Pose(tuple(lifted), tcp.orientation), cfg.lift_s)
-    if not any(physics.pose(b).position[2] - start_z[b] > cfg.min_lift_m for b in bodies):
+    raised = [b for b in bodies if physics.pose(b).position[2] - start_z[b] > cfg.min_lift_m]
+    if not raised:
         return TrialResult(False, -1, gripper.opening(), "dropped")  # no need to shake
+    if len(raised) > 1:
+        return TrialResult(False, -1, gripper.opening(), "neighbour")
     for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, 0)):
         offset = cfg.shake_m * (dx * R[:, 0] + dy * R[:, 1])
         gripper.move_to(Pose(tuple(lifted + offset), tcp.orientation), cfg.hold_s / 4)
@@ -91,6 +102,11 @@ def execute_grasp(physics: Physics, gripper: Gripper, tcp: Pose, opening_m: floa
         if physics.pose(b).position[2] - start_z[b] > cfg.min_lift_m and any(gripper.touching(b)):
             return TrialResult(True, b, gripper.opening())
     return TrialResult(False, -1, gripper.opening(), "shaken_off")
+
+
+def _touched(gripper: Gripper, bodies: Sequence[int]) -> set[int]:
+    """The objects either finger touches now."""
+    return {b for b in bodies if any(gripper.touching(b))}
 
 
 def perturb(tcp: Pose, rng: np.random.Generator, shift_m: float = 0.002, turn_deg: float = 5.0) -> Pose:

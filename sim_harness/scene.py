@@ -100,6 +100,7 @@ class Scene:
     objects: list[LoadedObject]
     centre: np.ndarray  # xy of the objects' centroid on the table
     layout: Layout = PLAIN_TABLE
+    arrangement: str = "drop"  # how the objects were placed: dropped, or a clutter benchmark's pile or packed scene
 
     @property
     def object_ids(self) -> list[str]:

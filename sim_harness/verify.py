@@ -30,8 +30,7 @@ from tqdm import tqdm
 from client import Grasp, GraspClient
 from service.gripper import PANDA
 from service.postprocess import wrap_angle
-from sim_harness.catalogue import object_set
-from sim_harness.dataset import GeneratorConfig, image_index, image_stem, settle_scene
+from sim_harness.dataset import GeneratorConfig, generator_pool, image_index, image_stem, settle_scene
 from sim_harness.gripper import Gripper, GripperConfig, tcp_pose
 from sim_harness.labelling import FAILURES, ExecutionConfig, TrialResult, execute_grasp
 from sim_harness.objects import ObjectLoader, TextureBank
@@ -91,7 +90,7 @@ class SceneCache:
     def __init__(self, cfg: GeneratorConfig, seed: int) -> None:
         self.cfg, self.seed = cfg, seed
         self.physics, self.loader, self.textures = Physics(), ObjectLoader(), TextureBank(kinds=cfg.texture_kinds)
-        self.pool = object_set(cfg.objects)
+        self.pool = generator_pool(cfg)
         self.scene_index: int | None = None
 
     def close(self) -> None:
@@ -125,8 +124,9 @@ class SceneCache:
 
 
 def generator_config(data: Path) -> tuple[GeneratorConfig, int]:
-    """The generator's own configuration of a dataset (object set, clutter, layouts, textures) and its seed, from
-    dataset.json; a dataset written before layouts existed stood on the plain table."""
+    """The generator's own configuration of a dataset (object set, clutter, layouts, arrangements, textures) and its
+    seed, from dataset.json; a dataset written before layouts (arrangements) existed stood on the plain table
+    (had its objects dropped)."""
     summary = json.loads((data / "dataset.json").read_text())
     cfg = summary["config"]
     default = GeneratorConfig()
@@ -138,6 +138,8 @@ def generator_config(data: Path) -> tuple[GeneratorConfig, int]:
                                           for k, v in layouts.items()})
     gripper = GripperConfig(max_opening_m=cfg["gripper"]["max_opening_m"])
     return replace(default, objects=cfg["objects"], scene=scene, gripper=gripper, layouts=layouts,
+                   arrangements=tuple(cfg.get("arrangements", default.arrangements)),
+                   exclude_objects=tuple(cfg.get("exclude_objects", ())),
                    texture_kinds=cfg.get("texture_kinds", default.texture_kinds)), int(summary["seed"])
 
 

@@ -124,6 +124,13 @@ def scene_objects(sample: GraspSample) -> set[str]:
     return {str(o) for o in listed} or ({sample.object_id} if sample.object_id else set())
 
 
+def held_out_objects(split: Split, samples: list[GraspSample]) -> set[str]:
+    """Every object shown by the split's validation or test images among `samples`."""
+    by_id = {sample.image_id: sample for sample in samples}
+    return set().union(*(scene_objects(by_id[i]) for subset in ("val", "test") for i in split.ids(subset)
+                         if i in by_id))
+
+
 def training_only(split: Split, samples: list[GraspSample], extra: list[GraspSample]) -> tuple[list[GraspSample],
                                                                                               list[GraspSample]]:
     """The images of another dataset that may join `split`'s training side: (kept, left out).
@@ -133,9 +140,7 @@ def training_only(split: Split, samples: list[GraspSample], extra: list[GraspSam
     object ids cannot be checked and is left out too. The split itself, and so every figure measured on its
     validation and test images, is unchanged.
     """
-    by_id = {sample.image_id: sample for sample in samples}
-    held_out = set().union(*(scene_objects(by_id[i]) for subset in ("val", "test") for i in split.ids(subset)
-                             if i in by_id))
+    held_out = held_out_objects(split, samples)
     kept, left_out = [], []
     for sample in extra:
         shown = scene_objects(sample)

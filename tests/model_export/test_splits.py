@@ -98,3 +98,20 @@ def test_extra_images_showing_a_held_out_object_never_train(samples):
     assert [scene_objects(s) for s in kept] == [{one_trained, "new1"}, {"new3"}]
     assert len(left_out) == 3  # a held-out object beside a new one, one alone, and an image naming none
     assert split == make_split(samples, "object", seed=0)  # the split (and its figures) stay as they were
+
+
+def test_the_held_out_command_lists_the_objects_of_the_validation_and_test_images(samples, tmp_path):
+    import json
+
+    from model_export.__main__ import main
+    from model_export.datasets.splits import scene_objects
+
+    split = make_split(samples, "object", seed=0)
+    split.save(tmp_path / "split.json")
+    main(["held-out", "--data", str(tmp_path), "--split", str(tmp_path / "split.json"),
+          "--out", str(tmp_path / "held_out.json")])
+    by_id = {s.image_id: s for s in samples}
+    listed = set(json.loads((tmp_path / "held_out.json").read_text()))
+    assert listed == set().union(*(scene_objects(by_id[i]) for i in split.val + split.test))
+    assert {by_id[i].object_id for i in split.val + split.test} <= listed
+    assert not listed & {by_id[i].object_id for i in split.train}

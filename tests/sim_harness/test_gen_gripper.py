@@ -51,3 +51,46 @@ def test_restoring_the_state_replays_a_trial_identically():
             execute_grasp(physics, gripper, pose, 0.07, [box])
             outcomes.append(physics.pose(box))
         assert outcomes[0] == outcomes[1]
+
+
+def _boxes_world(physics, boxes):
+    """Boxes 3 cm deep and 6 cm high standing on a table: (centre x, width along x) each."""
+    physics.reset()
+    physics.create_body([Part("box", half_extents=(0.5, 0.5, 0.02))], 0.0, Pose((0.0, 0.0, -0.02)))
+    bodies = []
+    for x, width_m in boxes:
+        body = physics.create_body([Part("box", half_extents=(width_m / 2, 0.015, 0.03))], 0.1, Pose((x, 0.0, 0.03)))
+        physics.set_dynamics(body, lateralFriction=1.0)
+        bodies.append(body)
+    physics.step(50)
+    gripper = Gripper(physics)
+    return bodies, gripper, physics.save_state()
+
+
+@pytest.mark.parametrize("neighbour_x, failure", [
+    (0.2, None),  # far away: the grasp holds
+    (0.06, "neighbour"),  # where a finger comes down: it lands on the neighbour
+    (0.027, "neighbour"),  # 2 mm beside the target: both between the pads
+])
+def test_a_grasp_whose_fingers_meet_a_neighbour_fails(neighbour_x, failure):
+    with Physics() as physics:
+        bodies, gripper, state = _boxes_world(physics, [(0.0, 0.03), (neighbour_x, 0.02)])
+        physics.restore_state(state)
+        pose = tcp_pose(np.array([0.0, 0.0, 0.035]), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]))
+        result = execute_grasp(physics, gripper, pose, 0.08, bodies)
+        assert result.success is (failure is None) and result.failure == failure
+        if failure is None:
+            assert result.held_body == bodies[0]
+
+
+def test_a_grasp_that_lifts_a_second_object_with_its_target_fails():
+    with Physics() as physics:
+        bodies, gripper, _ = _boxes_world(physics, [(0.0, 0.03)])
+        rider = physics.create_body([Part("box", half_extents=(0.008, 0.008, 0.005))], 0.02, Pose((0.0, 0.0, 0.066)))
+        physics.step(50)
+        state = physics.save_state()
+        pose = tcp_pose(np.array([0.0, 0.0, 0.03]), np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]))
+        alone = execute_grasp(physics, gripper, pose, 0.08, bodies)
+        physics.restore_state(state)
+        ridden = execute_grasp(physics, gripper, pose, 0.08, [*bodies, rider])
+        assert alone.success and not ridden.success and ridden.failure == "neighbour"
