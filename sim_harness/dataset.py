@@ -113,6 +113,17 @@ def parse_layouts(text: str) -> tuple[tuple[str, float], ...]:
     return tuple(weights)
 
 
+def parse_object_ids(path: str) -> tuple[str, ...]:
+    """A JSON file holding a list of object ids -> the ids."""
+    try:
+        ids = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as e:
+        raise argparse.ArgumentTypeError(f"cannot read a JSON list of object ids from {path}: {e}") from None
+    if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
+        raise argparse.ArgumentTypeError(f"{path} must hold a JSON list of object ids (strings)")
+    return tuple(ids)
+
+
 @dataclass(frozen=True)
 class GeneratorConfig:
     objects: str = "train"
@@ -477,7 +488,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="what scenes stand in, with weights: table, table_edge (the edge 4-12 cm from the "
                              "objects, the floor 40-90 cm below in view), bin (an open bin, 18-34 cm inside, walls "
                              "4-12 cm), e.g. table=0.4,table_edge=0.3,bin=0.3 (default: table)")
-    parser.add_argument("--exclude-objects", type=Path,
+    parser.add_argument("--exclude-objects", type=parse_object_ids, default=(),
                         help="JSON list of object ids left out of the object set (e.g. a training split's held-out "
                              "objects, `python -m model_export held-out`)")
     parser.add_argument("--arrangements", nargs="+", choices=ARRANGEMENTS, default=("drop",),
@@ -497,7 +508,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
     return GeneratorConfig(
         objects=args.objects,
-        exclude_objects=tuple(json.loads(args.exclude_objects.read_text())) if args.exclude_objects else (),
+        exclude_objects=tuple(args.exclude_objects),
         views_per_scene=args.views, heights_m=tuple(args.heights), tilt_max_deg=args.tilt_deg,
         retests=args.retests,
         scene=SceneConfig(objects_per_scene=tuple(args.clutter), table_texture_probability=args.table_textures),

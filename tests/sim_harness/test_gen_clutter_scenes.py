@@ -66,3 +66,16 @@ def test_excluded_objects_are_never_drawn_and_excluding_all_is_refused():
     assert [s.object_id for s in pool] == shapes[3:]
     with pytest.raises(ValueError, match="exclude-objects"):
         generator_pool(GeneratorConfig(objects="shapes", exclude_objects=tuple(shapes)))
+
+
+def test_an_unreadable_exclusion_list_is_refused_naming_the_file(tmp_path):
+    import argparse
+
+    from sim_harness.dataset import parse_object_ids
+
+    (tmp_path / "ids.json").write_text('["shapes/box_00", "shapes/cylinder_01"]')
+    assert parse_object_ids(str(tmp_path / "ids.json")) == ("shapes/box_00", "shapes/cylinder_01")
+    (tmp_path / "bad.json").write_text('{"not": "a list"}')
+    for bad in ("bad.json", "missing.json"):
+        with pytest.raises(argparse.ArgumentTypeError, match=bad):
+            parse_object_ids(str(tmp_path / bad))
