@@ -13,7 +13,7 @@ from sim_harness.dataset import GeneratorConfig, LayoutConfig, scene_path, settl
 from sim_harness.objects import ObjectLoader, TextureBank
 from sim_harness.physics import Physics
 from sim_harness.scene import SceneConfig
-from sim_harness.verify import generator_config
+from sim_harness.verify import SceneCache, generator_config
 
 
 def _scenes(cfg: GeneratorConfig, indices):
@@ -51,10 +51,12 @@ def test_a_packed_dataset_records_its_arrangement_and_verify_rebuilds_it(tmp_pat
     assert scene["arrangement"] == "packed" and 1 <= len(scene["object_ids"]) <= 4
     cfg, seed = generator_config(out)
     assert cfg.arrangements == ("packed",) and seed == 5
-    with Physics() as physics:
-        textures = TextureBank(kinds=cfg.texture_kinds)
-        rebuilt, _ = settle_scene(physics, ObjectLoader(), object_set(cfg.objects), textures, cfg, seed, 0)
-        assert rebuilt.object_ids == scene["object_ids"]
+    cache = SceneCache(cfg, seed)  # what `verify` executes grasps in
+    try:
+        cache.load(0)
+        assert cache.scene.object_ids == scene["object_ids"]
+    finally:
+        cache.close()
     assert np.isfinite(json.loads((out / "dataset.json").read_text())["positives_per_scene"])
 
 
