@@ -17,8 +17,9 @@ import numpy as np
 CHORD_STEP_PX = 0.5  # the closing line is sampled every half map pixel
 MIN_CHORD_RELIEF_M = 0.004  # below this height the line is on the table: the pads pass over it
 WALL_LOOKBACK_PX = 3.0  # a wall's top is read this far inside the crossing (wider than the relief's edge blur)
-CONTACT_OFFSET_PX = 8.0  # the faces the pads meet are read on lines this far either side of the closing line
-PLANAR_TOLERANCE_PX = 2.0  # three ends this close to a straight line lie on one flat face
+CONTACT_STEP_PX = 4.0  # the faces the pads meet are read on lines this far apart across the pad
+PAD_HALF_PX = 12.0  # half a Panda pad (20 mm) at the trained 0.82 mm per pixel: the lines span this either side
+PLANAR_TOLERANCE_PX = 2.0  # three neighbouring ends this close to a straight line lie on one face, not two parts
 CHORD_LINES_PX = (-1.0, 0.0, 1.0)  # the profile is the median of three parallel lines (one noisy reading is no edge)
 
 
@@ -88,7 +89,7 @@ def _leaves_at(profile: np.ndarray, level: float, gap: int) -> float | None:
 
 def measure_chord(height_m: np.ndarray, row: int, col: int, angle: float, max_length_px: float,
                   jaw_reach_m: float, pad_gap_px: float, seen: np.ndarray | None = None,
-                  confirm_px: float = 0.0) -> Chord | None:
+                  confirm_px: float = 0.0, pad_half_px: float = PAD_HALF_PX) -> Chord | None:
     """The jaw opening at contact of a top-down grasp, measured in the relief (metres above the support plane).
 
     Closing pads that reach `jaw_reach_m` below the surface at the centre (never lower than the table) meet whatever
@@ -96,8 +97,9 @@ def measure_chord(height_m: np.ndarray, row: int, col: int, angle: float, max_le
     gaps narrower than `pad_gap_px` (a pad cannot go down into them).
     A side that does not end within `max_length_px` counts that length, so an object too wide for the gripper
     reads too wide, and is not `closed`; with `seen`, neither is one whose ends the camera did not see
-    (`_confirmed`: within `confirm_px` beyond each end). None when the centre is not on an object (the caller keeps the
-    network's width there).
+    (`_confirmed`: within `confirm_px` beyond each end). `pad_half_px` is half the pads' width across the closing line,
+    where the slope of the faces they meet is read (`_contact_slope`). None when the centre is not on an object (the
+    caller keeps the network's width there).
     """
     rows, cols = height_m.shape
     r0, r1, c0, c1 = max(0, row - 1), min(rows, row + 2), max(0, col - 1), min(cols, col + 2)
@@ -121,30 +123,48 @@ def measure_chord(height_m: np.ndarray, row: int, col: int, angle: float, max_le
         centre_line = _bilinear(height_m, xs[:, 1], ys[:, 1])
         closed = all(_confirmed(seen, xs[side, 1], ys[side, 1], centre_line[side], ends[side], level, confirm_px)
                      for side in (0, 1))
-    slope = _contact_slope(height_m, row, col, ax, ay, steps[:n_chord], level, gap, ends) if closed else 0.0
+    slope = _contact_slope(height_m, row, col, ax, ay, steps[:n_chord], level, gap, pad_half_px) if closed else 0.0
     return Chord(length_px=ends[0] + ends[1], midpoint_px=(ends[0] - ends[1]) / 2, closed=closed,
                  contact_slope=slope)
 
 
 def _contact_slope(height_m: np.ndarray, row: int, col: int, ax: float, ay: float, steps: np.ndarray, level: float,
-                   gap: int, ends: list[float]) -> float:
-    """How slanted the flat faces the pads meet are: the chord's ends on two lines CONTACT_OFFSET_PX either side of
-    the closing line, per pixel across (a central difference), where the three ends of a side lie on one straight
-    face (its second difference under PLANAR_TOLERANCE_PX). A round side reads square, as its contact normal lies
-    along the line; an irregular side, whose ends jump between parts, says nothing (a parallel jaw turns such an
-    object into its grip); so does a line whose start is off the object or that never leaves it."""
+                   gap: int, pad_half_px: float) -> float:
+    """How slanted the faces are where the pads first touch them: the steeper side's tan of the angle between the
+    contact normal and the closing line.
+
+    A flat pad closing along the line meets, of the object under its width, the point that stands out furthest
+    towards it: the chord's ends are read on lines CONTACT_STEP_PX apart across the pad (a line that starts off the
+    object lies beyond its edge, where the pad passes). Where the furthest end lies inside the pad, between two lines
+    that end nearer, the face turns through the closing direction there and is met square on (a round side). Where it
+    lies at the pad's end, or at the object's (a corner under the pad, a rim), the face is met at its slope there:
+    the derivative across of the ends at that line, from it and its two inner neighbours, when the three lie on one
+    face (their second difference under PLANAR_TOLERANCE_PX; ends that jump between parts say nothing, as a parallel
+    jaw turns such an object into its grip). A side with a line that never leaves the object says nothing."""
     along = np.array([1.0, -1.0])[:, None, None] * steps
-    offsets = np.array([-CONTACT_OFFSET_PX, CONTACT_OFFSET_PX])
+    offsets = CONTACT_STEP_PX * np.arange(-int(pad_half_px / CONTACT_STEP_PX), int(pad_half_px / CONTACT_STEP_PX) + 1)
     across = (offsets[:, None] + np.array(CHORD_LINES_PX)[None, :]).ravel()[None, :, None]
     xs, ys = col + along * ax - across * ay, row + along * ay + across * ax
-    samples = _bilinear(height_m, xs, ys).reshape(2, 2, len(CHORD_LINES_PX), -1)  # [side, offset, line, step]
-    profiles = np.median(samples, axis=2)
+    samples = _bilinear(height_m, xs, ys).reshape(2, len(offsets), len(CHORD_LINES_PX), -1)
+    profiles = np.median(samples, axis=2)  # [side, offset, step]
     steepest = 0.0
     for side in (0, 1):
-        low, high = (_leaves_at(p, level, gap) if p[0] >= level else None for p in profiles[side])
-        if low is None or high is None or abs(low + high - 2 * ends[side]) > PLANAR_TOLERANCE_PX:
+        found = [_leaves_at(p, level, gap) if p[0] >= level else -math.inf for p in profiles[side]]
+        if any(end is None for end in found):
             continue
-        steepest = max(steepest, abs(high - low) / (2 * CONTACT_OFFSET_PX))
+        ends = np.array(found, dtype=float)
+        k = int(np.argmax(ends))
+        lower = k > 0 and math.isfinite(ends[k - 1])
+        upper = k < len(ends) - 1 and math.isfinite(ends[k + 1])
+        if lower == upper:  # a peak inside the pad (met square on), or a single line on the object (nothing known)
+            continue
+        inner = -1 if lower else 1
+        if not (0 <= k + 2 * inner < len(ends)) or not math.isfinite(ends[k + 2 * inner]):
+            continue
+        e0, e1, e2 = ends[k], ends[k + inner], ends[k + 2 * inner]
+        if abs(e0 - 2 * e1 + e2) > PLANAR_TOLERANCE_PX:
+            continue
+        steepest = max(steepest, abs(3 * e0 - 4 * e1 + e2) / (2 * CONTACT_STEP_PX))
     return steepest
 
 

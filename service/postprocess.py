@@ -244,7 +244,8 @@ def candidates(
                 raise ValueError("measure_width needs the relief: the heights above the support (view or height_m)")
             chord = measure_chord(height_m, r, c, angle, unit, gripper.jaw_reach_m, gripper.pad_gap_m * px_per_m,
                                   None if view is None else view.seen,
-                                  (gripper.opening_margin_m / 2 + gripper.finger_thickness_m) * px_per_m)
+                                  (gripper.opening_margin_m / 2 + gripper.finger_thickness_m) * px_per_m,
+                                  gripper.pad_width_m / 2 * px_per_m)
         end_depths = None
         if chord is not None:
             u += chord.midpoint_px * math.cos(angle)

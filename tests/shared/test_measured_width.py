@@ -112,11 +112,34 @@ def test_a_rim_beyond_a_bridged_groove_ends_the_chord_at_the_rim(groove_px, rim_
 
 
 def test_a_closing_line_slanted_to_a_box_face_is_oblique_and_a_square_one_or_a_round_side_is_not():
-    height = box_relief((150.0, 150.0), 60.0, 60.0, 0.0)
+    height = box_relief((150.0, 150.0), 100.0, 100.0, 0.0)  # its corners 30 px and more from the line
     square = measure_chord(height, 150, 150, 0.0, 122.0, PANDA.jaw_reach_m, GAP_PX)
-    slanted = measure_chord(height, 165, 150, math.pi / 4, 122.0, PANDA.jaw_reach_m, GAP_PX)  # 45 deg to both faces
+    slanted = measure_chord(height, 171, 171, math.pi / 4, 122.0, PANDA.jaw_reach_m, GAP_PX)  # 45 deg to both faces
     assert square.contact_slope < 0.1
     assert slanted.contact_slope == pytest.approx(1.0, abs=0.15) and slanted.contact_slope > PANDA.friction
     yy, xx = np.mgrid[0:SIZE, 0:SIZE]
     disc = ((xx - 150.0) ** 2 + (yy - 150.0) ** 2 <= 20.0**2).astype(np.float32) * 0.05  # a standing cylinder
     assert measure_chord(disc, 150, 150, 0.7, 122.0, PANDA.jaw_reach_m, GAP_PX).contact_slope < 0.1
+
+
+@pytest.mark.parametrize("corner_px", [2, 3, 4, 5, 8])
+def test_a_closing_line_across_a_plate_s_corner_is_oblique(corner_px):
+    """A thin plate's corner between the pads: the line crosses both edges at 45 degrees, and each pad meets an edge
+    at its own end, outside the friction cone. Nearer the corner than a pad's half-width, the lines on the corner's
+    side run off the plate; they once silenced the slope, and such grasps slipped off flanged plates in clutter."""
+    plate = box_relief((150.0, 150.0), 100.0, 100.0, 0.0, height_m=0.008)  # its corner at (100, 100)
+    chord = measure_chord(plate, 100 + corner_px, 100 + corner_px, math.pi / 4, 122.0, PANDA.jaw_reach_m, GAP_PX)
+    assert chord.length_px == pytest.approx(2 * math.sqrt(2) * corner_px, abs=1.5)
+    assert chord.contact_slope == pytest.approx(1.0, abs=0.2) and chord.contact_slope > PANDA.friction
+
+
+def test_pads_overhanging_a_box_s_end_or_a_round_rim_meet_them_within_the_friction_cone():
+    """The other sides a pad overhangs: a box's square face near its end (the face is flat under the pad) and a wide
+    round side near its rim, where the pad's end meets the curve at about 33 degrees (tan 0.66)."""
+    bar = box_relief((150.0, 150.0), 30.0, 60.0, 0.0)  # across the closing line 30 px, 60 px along rows
+    assert measure_chord(bar, 177, 150, 0.0, 122.0, PANDA.jaw_reach_m, GAP_PX).contact_slope < 0.1
+    yy, xx = np.mgrid[0:SIZE, 0:SIZE]
+    drum = ((xx - 150.0) ** 2 + (yy - 150.0) ** 2 <= 40.0**2).astype(np.float32) * 0.05
+    chord = measure_chord(drum, 116, 150, 0.0, 122.0, PANDA.jaw_reach_m, GAP_PX)  # 6 px inside the rim
+    assert chord.length_px == pytest.approx(2 * math.sqrt(40.0**2 - 34.0**2), abs=1.5)
+    assert 0.45 < chord.contact_slope < PANDA.friction
