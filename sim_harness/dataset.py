@@ -508,7 +508,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace) -> GeneratorConfig:
     return GeneratorConfig(
         objects=args.objects,
-        exclude_objects=tuple(args.exclude_objects),
+        exclude_objects=args.exclude_objects,
         views_per_scene=args.views, heights_m=tuple(args.heights), tilt_max_deg=args.tilt_deg,
         retests=args.retests,
         scene=SceneConfig(objects_per_scene=tuple(args.clutter), table_texture_probability=args.table_textures),

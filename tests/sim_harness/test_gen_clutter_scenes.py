@@ -1,5 +1,6 @@
 """The generator's clutter scenes: piles and packed scenes built as the clutter benchmark builds its rounds,
 recorded in the scene files and rebuilt by `verify` from dataset.json."""
+import argparse
 import json
 from dataclasses import replace
 
@@ -9,7 +10,7 @@ import pytest
 from sim_harness.__main__ import main
 from sim_harness.catalogue import object_set
 from sim_harness.clutter_scene import ClutterSceneConfig, inside_workspace
-from sim_harness.dataset import GeneratorConfig, LayoutConfig, scene_path, settle_scene
+from sim_harness.dataset import GeneratorConfig, LayoutConfig, parse_object_ids, scene_path, settle_scene
 from sim_harness.objects import ObjectLoader, TextureBank
 from sim_harness.physics import Physics
 from sim_harness.scene import SceneConfig
@@ -71,10 +72,6 @@ def test_excluded_objects_are_never_drawn_and_excluding_all_is_refused():
 
 
 def test_an_unreadable_exclusion_list_is_refused_naming_the_file(tmp_path):
-    import argparse
-
-    from sim_harness.dataset import parse_object_ids
-
     (tmp_path / "ids.json").write_text('["shapes/box_00", "shapes/cylinder_01"]')
     assert parse_object_ids(str(tmp_path / "ids.json")) == ("shapes/box_00", "shapes/cylinder_01")
     (tmp_path / "bad.json").write_text('{"not": "a list"}')
