@@ -14,7 +14,7 @@ from pathlib import Path
 
 import onnx
 
-from service.manifest import Manifest
+from service.manifest import Manifest, is_manifest
 
 DTYPES = {onnx.TensorProto.FLOAT: "TYPE_FP32", onnx.TensorProto.FLOAT16: "TYPE_FP16"}
 
@@ -60,7 +60,7 @@ def build_repository(models_dir: Path, out: Path, max_batch_size: int = 8, insta
                      threads: int = 2) -> list[Path]:
     """Write one Triton model per verified manifest in models_dir; returns the config paths."""
     written = []
-    for manifest_path in sorted(models_dir.glob("*.json")):
+    for manifest_path in sorted(filter(is_manifest, models_dir.glob("*.json"))):
         manifest = Manifest.load(manifest_path)
         onnx_path = manifest.verify(manifest_path)
         variant = manifest.training.get("variant")  # int8 / fp16 keep their own name beside the fp32 original

@@ -136,3 +136,15 @@ class Manifest:
         if actual != self.sha256:
             raise ManifestError(f"{onnx}: sha256 {actual[:12]}... does not match manifest {self.sha256[:12]}...")
         return onnx
+
+
+def is_manifest(path: Path) -> bool:
+    """A model folder holds other JSON too (`model_export evaluate` writes its report beside the model): a manifest
+    is a JSON file beside an ONNX of its name, or one naming its ONNX file. Anything else is not a model, so it must
+    not fail the readiness probe; a manifest that does not parse still does."""
+    if path.with_suffix(".onnx").is_file():
+        return True
+    try:
+        return "onnx_file" in json.loads(path.read_text())
+    except (OSError, ValueError, TypeError):
+        return True  # unreadable: `Manifest.load` reports it as a problem

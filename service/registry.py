@@ -25,7 +25,7 @@ import onnxruntime as ort
 from service import selfcheck, variants
 from service.cores import Cores
 from service.errors import invalid
-from service.manifest import Manifest, ManifestError
+from service.manifest import Manifest, ManifestError, is_manifest
 from service.settings import Settings, env_name
 
 log = logging.getLogger("service.registry")
@@ -244,7 +244,10 @@ class Registry:
     @classmethod
     def load(cls, model_dir: Path, settings: Settings) -> Registry:
         registry = cls(cores=Cores(settings.intra_op_threads))  # shared: the cores are, whichever model infers
-        manifests = sorted(Path(model_dir).glob("*.json")) if Path(model_dir).is_dir() else []
+        found = sorted(Path(model_dir).glob("*.json")) if Path(model_dir).is_dir() else []
+        manifests = [path for path in found if is_manifest(path)]
+        for path in sorted(set(found) - set(manifests)):
+            log.info("not a manifest (no %s beside it, no onnx_file): %s", path.with_suffix(".onnx").name, path.name)
         if not manifests:
             registry.problems.append(f"no model manifests (*.json beside *.onnx) in {model_dir}")
         for path in manifests:

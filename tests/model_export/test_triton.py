@@ -42,6 +42,12 @@ def test_configs_match_the_onnx_graphs(models, tmp_path):
         assert sha256_file(served) == sha256_file(models / f"ugnet_{mode}.onnx")
 
 
+def test_an_evaluation_report_beside_a_model_is_not_a_model(models, tmp_path):
+    (models / "ugnet_rgbd_eval_test.json").write_text(json.dumps({"model": "ugnet_rgbd.onnx", "top1_accuracy": 0.7}))
+    configs = build_repository(models, tmp_path / "repo")
+    assert sorted(c.parent.name for c in configs) == ["ugnet_depth", "ugnet_rgbd"]
+
+
 def test_a_model_that_does_not_match_its_manifest_is_refused(models, tmp_path):
     (models / "ugnet_depth.onnx").write_bytes(b"not the exported graph")
     with pytest.raises(ManifestError, match="sha256"):

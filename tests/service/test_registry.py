@@ -87,3 +87,22 @@ def test_offline_accuracy_is_read_from_a_flat_report_and_a_variant_uses_the_figu
     variant = {"source_evaluation": flat, "source_top1_accuracy": 0.898, "top1_cost_points": 0.5}
     assert accuracy(variant) == pytest.approx(0.893)  # the source measured on the variant's images, less the cost
     assert accuracy({"source_evaluation": flat, "top1_cost_points": 0.5}) == pytest.approx(0.925)
+
+
+def test_an_evaluation_report_beside_a_model_is_not_read_as_a_manifest(tmp_path):
+    # `model_export evaluate --onnx DIR/rgbd.onnx` writes DIR/rgbd_eval_test.json by default
+    build_model(tmp_path, "rgbd", "rgbd")
+    (tmp_path / "rgbd_eval_test.json").write_text(json.dumps({"model": "rgbd.onnx", "top1_accuracy": 0.7}))
+    registry = Registry.load(tmp_path, Settings(model_dir=tmp_path))
+    assert registry.problems == []
+    assert registry.ready
+
+
+def test_a_broken_manifest_still_keeps_the_service_unready(tmp_path):
+    build_model(tmp_path, "rgbd", "rgbd")
+    build_model(tmp_path, "depth", "depth")
+    manifest = tmp_path / "depth.json"
+    manifest.write_text(json.dumps({**json.loads(manifest.read_text()), "stray_field": 1}))
+    registry = Registry.load(tmp_path, Settings(model_dir=tmp_path))
+    assert [problem.split(":")[0] for problem in registry.problems] == ["depth.json"]
+    assert not registry.ready
