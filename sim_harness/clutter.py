@@ -43,13 +43,12 @@ from client import Grasp, GraspClient
 from client.overlay import draw_grasps, save_png
 from sim_harness.camera import Frame, look_at_pose, render
 from sim_harness.catalogue import ObjectSpec, object_set
-from sim_harness.clutter_scene import SCENE_KINDS, ClutterSceneConfig, build_clutter, inside_workspace
+from sim_harness.clutter_scene import SCENE_KINDS, ClutterSceneConfig, build_clutter, settle_in_workspace
 from sim_harness.objects import LoadedObject
 from sim_harness.oracle import OracleService
 from sim_harness.planner import add_planner_arguments, open_planner, planner_name
 from sim_harness.report import FAILURE_CAUSES, failure_cause, wilson_interval
 from sim_harness.robot import ROBOT_KINDS, Robot, make_robot
-from sim_harness.scene import _settle
 from sim_harness.trials import (
     MODES,
     TrialConfig,
@@ -378,11 +377,8 @@ class ClutterRunner:
         for body in lifted:
             physics.remove_body(body)
         robot.reset_home()
-        _settle(physics, [o.body for o in table.objects], cfg.layout.scene)
-        out = [o.body for o in table.objects if not inside_workspace(physics.pose(o.body).position, cfg.layout)]
-        lost_ids = table.take(out)
-        for body in out:
-            physics.remove_body(body)
+        _, out = settle_in_workspace(physics, table.objects, cfg.layout)
+        lost_ids = table.take([o.body for o in out])
         return {**outcome, "success": success, "gripper_success": outcome["success"], "grasp": asdict(g),
                 "grasp_rank": rank, "quality": g.quality, "target": target.spec.object_id,
                 "centre_on_object": centre_on_object(frame.segmentation, g.pixel.u, g.pixel.v, target.body),

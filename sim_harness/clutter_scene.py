@@ -43,6 +43,24 @@ def inside_workspace(position: Sequence[float], cfg: ClutterSceneConfig) -> bool
     return bool(max(abs(position[0]), abs(position[1])) <= cfg.workspace_half_m and position[2] > -0.01)
 
 
+def settle_in_workspace(physics: Physics, objects: Sequence[LoadedObject],
+                        cfg: ClutterSceneConfig) -> tuple[list[LoadedObject], list[LoadedObject]]:
+    """Settles the objects and removes those that ended outside the workspace; (kept, removed). Settles again after
+    each removal until nothing more leaves: what leant on a removed object moves once it is gone, and a frame taken
+    before it comes to rest shows a scene that is not there (in piles of 10, one first frame in four)."""
+    kept, removed = list(objects), []
+    while kept:
+        _settle(physics, [o.body for o in kept], cfg.scene)
+        out = [o for o in kept if not inside_workspace(physics.pose(o.body).position, cfg)]
+        if not out:
+            break
+        for obj in out:
+            physics.remove_body(obj.body)
+        kept = [o for o in kept if o not in out]
+        removed += out
+    return kept, removed
+
+
 def _box(physics: Physics, cfg: ClutterSceneConfig) -> int:
     """Four static walls around the table centre (one compound body)."""
     walls = open_box_parts((cfg.box_half_m, cfg.box_half_m), cfg.box_height_m, cfg.box_wall_m)
@@ -137,14 +155,7 @@ def build_clutter(physics: Physics, loader: ObjectLoader, pool: Sequence[ObjectS
         physics.reset()
         texture_ids = textures.load(physics) if textures is not None else []
         table = _table(physics, cfg.scene, rng, texture_ids)
-        objects = build(physics, loader, pool, count, rng, texture_ids, cfg)
-        _settle(physics, [o.body for o in objects], cfg.scene)
-        kept = []
-        for obj in objects:
-            if inside_workspace(physics.pose(obj.body).position, cfg):
-                kept.append(obj)
-            else:
-                physics.remove_body(obj.body)
+        kept, _ = settle_in_workspace(physics, build(physics, loader, pool, count, rng, texture_ids, cfg), cfg)
         if kept:
             centre = np.mean([physics.pose(o.body).position[:2] for o in kept], axis=0)
             return Scene(table, kept, centre, arrangement=kind)

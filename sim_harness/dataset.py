@@ -58,7 +58,8 @@ from sim_harness.objects import ObjectLoader, TextureBank
 from sim_harness.physics import Physics
 from sim_harness.scene import PLAIN_TABLE, SIDES, Bin, Layout, Scene, SceneConfig, build_scene, edge_layout
 
-GENERATOR_VERSION = "2.3.0"  # 2.2: supports resist rolling, scenes settle at rest; 2.3: piles, packed, neighbours
+GENERATOR_VERSION = "2.4.0"  # 2.2: supports resist rolling, scenes settle at rest; 2.3: piles, packed, neighbours;
+# 2.4: a clutter scene settles again after what left the workspace is removed
 LAYOUTS = ("table", "table_edge", "bin")
 ARRANGEMENTS = ("drop", *SCENE_KINDS)  # objects dropped onto the layout's support, or a clutter benchmark scene
 FIRST_IMAGE = 100  # Cornell numbers its images from pcd0100

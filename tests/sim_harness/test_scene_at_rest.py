@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 from client.result import parse_grasp
 from sim_harness.camera import look_at_pose
 from sim_harness.catalogue import ObjectSpec, object_set
+from sim_harness.clutter_scene import ClutterSceneConfig, build_clutter
 from sim_harness.objects import ObjectLoader
 from sim_harness.oracle import grasp_response, oracle_grasp
 from sim_harness.physics import Part, Physics, Pose
@@ -90,3 +91,22 @@ def test_a_finger_that_comes_down_on_the_object_is_a_collision_not_a_slip(robot_
     assert record["finger_on_top"] == turned
     assert record["success"] != turned
     assert failure_cause(record) == ("collision" if turned else None)
+
+
+def test_a_pile_is_at_rest_when_its_first_frame_is_taken():
+    """Objects that rolled off the workspace are removed after the pile settles; what leant on them moved on once
+    they were gone (2 to 7 cm in these rounds of the adversarial piles of 10, seed 7), so the first frame showed a
+    scene that was not there. The pile now settles again after each removal."""
+    specs = object_set("adversarial")
+    cfg = ClutterSceneConfig()
+    moved = {}
+    with Physics() as physics:
+        loader = ObjectLoader()
+        for index in (7, 8, 12, 15, 16):
+            scene = build_clutter(physics, loader, specs, "pile", 10, np.random.default_rng([7, index]), None, cfg)
+            before = {o.spec.object_id: np.array(physics.pose(o.body).position) for o in scene.objects}
+            physics.step(physics.seconds_to_steps(TRIAL_S))
+            for o in scene.objects:
+                moved[(index, o.spec.object_id)] = float(np.linalg.norm(physics.pose(o.body).position
+                                                                         - before[o.spec.object_id]))
+    assert max(moved.values()) < 0.005, {k: round(v, 3) for k, v in moved.items() if v >= 0.005}
