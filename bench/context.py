@@ -16,7 +16,7 @@ import onnxruntime as ort
 
 from bench.frames import BenchFrame, load_frames
 from bench.model_source import ModelFiles, resolve_model, resolve_variant
-from service.occupied import view_window, window_input
+from service.occupied import view_windows, window_input
 from service.preprocess import choose_crop, preprocess_view
 from service.registry import takes_any_size
 from service.settings import Settings
@@ -65,9 +65,10 @@ class BenchContext:
         return self.inputs_for(self.model, square=True)
 
     def inputs_for(self, model: ModelFiles, square: bool = False) -> list[np.ndarray]:
-        """[1, C, H, W] inputs of the frames for any model as the service feeds them by default: the window around
-        the relief of the whole frame at the trained scale where the network takes any size, else the input_size
-        square (so raw rungs time the network on what a request makes it run)."""
+        """[1, C, H, W] inputs of the frames for any model as the service feeds them by default: each window around
+        the relief of the whole frame at the trained scale where the network takes any size (one input per window:
+        a frame whose objects lie apart gives several), else the input_size square (so raw rungs time the network
+        on what a request makes it run)."""
         m = model.manifest
         whole = takes_any_size(ort.InferenceSession(str(model.onnx_path), providers=["CPUExecutionProvider"]))
         out = []
@@ -75,7 +76,8 @@ class BenchContext:
             focal = (f.intrinsics["fx"] + f.intrinsics["fy"]) / 2
             crop = choose_crop(f.depth_m, m.preprocess, focal, whole=whole)
             x, view = preprocess_view(f.depth_m, f.rgb, m.mode, m.preprocess, crop)
-            out.append(window_input(x, view_window(m.preprocess, whole, view)))
+            windows = view_windows(m.preprocess, whole, view)
+            out += [window_input(x, w) for w in windows] if windows is not None else [x[None]]
         return out
 
     def variant(self, name: str) -> ModelFiles:

@@ -24,7 +24,7 @@ from service.errors import invalid
 from service.geometry import Pinhole, centre_depth, rigid_transform, to_robot, validity, with_frame_width
 from service.gripper import Gripper
 from service.metrics import Metrics
-from service.occupied import infer_window, view_window
+from service.occupied import Window, bounding_window, infer_windows, view_windows
 from service.overlay import overlay_png
 from service.plausible import check_depth_range, check_principal_point, check_support_height, check_translation
 from service.postprocess import PEAK_POOL, PixelGrasp, candidates, smooth_maps
@@ -124,10 +124,11 @@ def model_input(frame: Frame, model: LoadedModel) -> tuple[np.ndarray, View]:
     return x, view
 
 
-def infer_view(model: LoadedModel, x: np.ndarray, view: View) -> tuple[dict[str, np.ndarray], tuple[int, ...] | None]:
-    """The network's maps of the view, and the window it ran on (`service.occupied.view_window`; None: all of it)."""
-    window = view_window(model.manifest.preprocess, model.any_size, view)
-    return infer_window(model.infer, x, window), window
+def infer_view(model: LoadedModel, x: np.ndarray, view: View) -> tuple[dict[str, np.ndarray], list[Window] | None]:
+    """The network's maps of the view, and the windows it ran on (`service.occupied.view_windows`; None: all of
+    it)."""
+    windows = view_windows(model.manifest.preprocess, model.any_size, view)
+    return infer_windows(model.infer, x, windows), windows
 
 
 def to_frame_pixels(g: PixelGrasp, crop: Crop) -> PixelGrasp:
@@ -206,15 +207,17 @@ def crop_json(crop: Crop) -> dict:
 
 
 def encode_maps(outputs: dict[str, np.ndarray], model: LoadedModel, crop: Crop, fmt: str,
-                window: tuple[int, ...] | None) -> dict:
-    """The smoothed maps in model pixels; `window` ([top, bottom, left, right], model pixels) is where the network
-    ran, the maps being 0 outside it (None: everywhere)."""
+                windows: list[Window] | None) -> dict:
+    """The smoothed maps in model pixels; `windows` ([top, bottom, left, right] each, model pixels) are where the
+    network ran, the maps being 0 outside them (None: everywhere); `window` is the rectangle around them all."""
     q, angle, width_px = smooth_maps(
         outputs["q"][0, 0], outputs["cos2"][0, 0], outputs["sin2"][0, 0], outputs["width"][0, 0],
         model.manifest.postprocess, model.manifest.preprocess.model_px_per_m,
     )
     ranges = {"q": (q, 0.0, 1.0), "angle": (angle, -np.pi / 2, np.pi / 2), "width_px": (width_px, 0.0, None)}
-    maps: dict = {"format": fmt, "crop": crop_json(crop), "window": None if window is None else list(window)}
+    window = bounding_window(windows)
+    maps: dict = {"format": fmt, "crop": crop_json(crop), "window": None if window is None else list(window),
+                  "windows": None if windows is None else [list(w) for w in windows]}
     for name, (values, low, high) in ranges.items():
         if fmt == "npy":
             buf = io.BytesIO()
@@ -250,7 +253,7 @@ class GraspPipeline:
         clock.lap("decode")
         x, view = model_input(frame, model)
         clock.lap("preprocess")
-        outputs, window = infer_view(model, x, view)
+        outputs, windows = infer_view(model, x, view)
         clock.lap("inference")
         m = model.manifest
         pixel, grasps = frame_grasps(outputs, model, view, frame, req.options.gripper_geometry(),
@@ -266,7 +269,7 @@ class GraspPipeline:
             "timing_ms": clock.ms,
         }
         if req.options.return_maps:
-            response["maps"] = encode_maps(outputs, model, view.crop, req.options.maps_format, window)
+            response["maps"] = encode_maps(outputs, model, view.crop, req.options.maps_format, windows)
         if req.options.return_overlay:
             response["overlay"] = base64.b64encode(overlay_png(frame.depth_m, frame.rgb, drawn)).decode()
         return response

@@ -187,6 +187,7 @@ def test_the_whole_view_is_the_frame_s_rectangle_and_the_response_says_so(client
     assert c["x0"] <= 0 and c["y0"] <= 0 and c["x0"] + c["width"] >= WIDTH and c["y0"] + c["height"] >= HEIGHT
     assert c["height"] == -(-c["out_height"] * c["size"] // c["out_size"])
     top, bottom, left, right = maps["window"]  # the network ran around the box only; its maps are 0 elsewhere
+    assert maps["windows"] == [maps["window"]]  # one box: one window
     assert 0 <= top < bottom <= c["out_height"] and 0 <= left < right <= c["out_width"]
     far = np.ones_like(q, bool)  # beyond the returned maps' smoothing (sigma 2) of the window's edge
     far[max(top - 8, 0):bottom + 8, max(left - 8, 0):right + 8] = False
