@@ -36,29 +36,24 @@ def _union(a: Window, b: Window) -> Window:
     return min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3])
 
 
-def _overlap(a: Window, b: Window) -> bool:
-    return a[0] < b[1] and b[0] < a[1] and a[2] < b[3] and b[2] < a[3]
+def _join(a: Window, b: Window) -> bool:
+    """Whether two windows run as one: they overlap (a pixel runs once, with one context), or their joint rectangle
+    has no more pixels than the two apart."""
+    overlap = a[0] < b[1] and b[0] < a[1] and a[2] < b[3] and b[2] < a[3]
+    return overlap or _area(_union(a, b)) <= _area(a) + _area(b)
 
 
 def merge_windows(windows: list[Window]) -> list[Window]:
-    """The windows joined wherever two overlap (a pixel runs once, with one context) or their joint rectangle has
-    no more pixels than the two apart; repeated until no pair joins. Ordered top to bottom, left to right."""
+    """The windows with every pair that `_join`s replaced by their joint rectangle, until no pair joins; ordered top
+    to bottom, left to right."""
     merged = list(windows)
-    joined = True
-    while joined:
-        joined = False
-        for i in range(len(merged)):
-            for j in range(i + 1, len(merged)):
-                a, b = merged[i], merged[j]
-                union = _union(a, b)
-                if _overlap(a, b) or _area(union) <= _area(a) + _area(b):
-                    merged[i] = union
-                    del merged[j]
-                    joined = True
-                    break
-            if joined:
-                break
-    return sorted(merged)
+    while True:
+        pair = next(((i, j) for i in range(len(merged)) for j in range(i + 1, len(merged))
+                     if _join(merged[i], merged[j])), None)
+        if pair is None:
+            return sorted(merged)
+        i, j = pair
+        merged[i] = _union(merged[i], merged.pop(j))
 
 
 def occupied_windows(height_m: np.ndarray, relief_m: float, margin_px: int) -> list[Window] | None:
