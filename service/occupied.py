@@ -100,8 +100,9 @@ def infer_windows(infer: Callable[[np.ndarray], dict[str, np.ndarray]], x: np.nd
     if windows is None:
         return infer(x[None])
     whole: dict[str, np.ndarray] = {}
-    for top, bottom, left, right in windows:
-        for name, values in infer(window_input(x, (top, bottom, left, right))).items():
+    for window in windows:
+        top, bottom, left, right = window
+        for name, values in infer(window_input(x, window)).items():
             if name not in whole:
                 whole[name] = np.zeros((*values.shape[:2], *x.shape[1:]), values.dtype)
             whole[name][..., top:bottom, left:right] = values
