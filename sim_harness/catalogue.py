@@ -33,8 +33,8 @@ TOY_URDFS = {"lego": "lego/lego.urdf", "jenga": "jenga/jenga.urdf", "mug": "obje
 TOY_MESHES = {"cube": "toys/cube.obj", "cylinder": "toys/cylinder.obj", "prism": "toys/prism.obj"}
 # others: 1; the hard groups take about 30 % of the draws of `train_real`
 GROUP_WEIGHTS = {"random_urdfs": 0.45, "shapes": 0.4, "toys": 0.15, "composites": 0.25, "superquadrics": 0.2}
-SET_NAMES = ("train", "train_real", "hard", "test", "dev", "test_wide", "adversarial", "random_urdfs_train",
-             "random_urdfs_test", "shapes", "toys")
+SET_NAMES = ("train", "train_real", "hard", "test", "dev", "test_wide", "adversarial", "adversarial_dev",
+             "random_urdfs_train", "random_urdfs_test", "shapes", "toys")
 ADVERSARIAL_COUNTS = {"dumbbell": 8, "flanged": 8, "mug": 8, "lying_cylinder": 8, "cross": 8, "thin_ring": 8}
 MAX_TEST_CHORD_M = round(PANDA.max_width_m - 0.005, 6)  # the Panda's widest chord, less 5 mm
 
@@ -129,9 +129,12 @@ def _adversarial_parts(kind: str, rng: np.random.Generator) -> tuple[Part, ...]:
     raise ValueError(f"unknown adversarial kind {kind!r}")
 
 
-def adversarial_shapes() -> list[ObjectSpec]:
-    """The adversarial test set: seeded by id like the shapes, never part of "train"."""
-    return seeded_specs("adversarial", ADVERSARIAL_COUNTS, _adversarial_parts, salt="adversarial/")
+def adversarial_shapes(dev: bool = False) -> list[ObjectSpec]:
+    """The adversarial test set: seeded by id like the shapes, never part of "train". With `dev`, its twin: the
+    same kinds and counts drawn from other seeds, where rules for such objects are worked out before the test set
+    judges them (as `dev` is to `test`)."""
+    group = "adversarial_dev" if dev else "adversarial"
+    return seeded_specs(group, ADVERSARIAL_COUNTS, _adversarial_parts, salt=f"{group}/")
 
 
 def random_urdfs(test: bool) -> list[ObjectSpec]:
@@ -213,8 +216,8 @@ def _named_set(name: str) -> list[ObjectSpec]:
         return fitted_to_gripper(random_urdfs(test=False))
     if name in ("test_wide", "random_urdfs_test"):
         return random_urdfs(test=True)
-    if name == "adversarial":
-        return adversarial_shapes()
+    if name in ("adversarial", "adversarial_dev"):
+        return adversarial_shapes(dev=name == "adversarial_dev")
     if name == "random_urdfs_train":
         return random_urdfs(test=False)
     if name == "shapes":

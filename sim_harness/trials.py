@@ -320,8 +320,9 @@ def add_object_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--objects", default="test",
                         help="object set: test (random_urdfs ids ending in 0, never trained on; default), dev (the "
                              "other ids, fitted to the gripper as test is: for working out planner rules), shapes, "
-                             "toys, adversarial, random_urdfs_train, or a folder of URDF/OBJ files (kept at their "
-                             "native size)")
+                             "toys, adversarial, adversarial_dev (its twin drawn from other seeds: for working "
+                             "out rules for such objects), random_urdfs_train, or a folder of URDF/OBJ files (kept "
+                             "at their native size)")
     parser.add_argument("--resize", type=float, nargs=2, metavar=("LO_M", "HI_M"),
                         help="draw each mesh or URDF object's largest horizontal extent from [LO_M, HI_M] metres "
                              "(default: a folder keeps its objects' native size, named sets their own sizes)")

@@ -57,6 +57,16 @@ def test_the_adversarial_set_is_seeded_and_never_trained_on():
     assert not train_ids & {s.object_id for s in object_set("adversarial")}
 
 
+def test_the_adversarial_dev_twin_has_the_same_kinds_and_other_shapes():
+    from sim_harness.catalogue import object_set
+
+    test, dev = object_set("adversarial"), object_set("adversarial_dev")
+    kinds = [s.object_id.split("/")[1] for s in test]
+    assert [s.object_id.split("/")[1] for s in dev] == kinds
+    assert all(s.object_id.startswith("adversarial_dev/") for s in dev)
+    assert all(a.parts != b.parts for a, b in zip(test, dev, strict=True))  # drawn from other seeds
+
+
 def test_the_graspable_test_set_caps_each_objects_middle_extent_at_the_gripper():
     import numpy as np
 
