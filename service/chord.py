@@ -20,6 +20,7 @@ WALL_LOOKBACK_PX = 3.0  # a wall's top is read this far inside the crossing (wid
 CONTACT_STEP_PX = 4.0  # the faces the pads meet are read on lines this far apart across the pad
 PAD_HALF_PX = 12.0  # half a Panda pad (20 mm) at the trained 0.82 mm per pixel: the lines span this either side
 PLANAR_TOLERANCE_PX = 2.0  # three neighbouring ends this close to a straight line lie on one face, not two parts
+FIT_TOLERANCE_PX = 1.5  # four or more ends within this of their fitted line lie on one face (the sensor frays edges)
 CHORD_LINES_PX = (-1.0, 0.0, 1.0)  # the profile is the median of three parallel lines (one noisy reading is no edge)
 
 
@@ -159,13 +160,30 @@ def _contact_slope(height_m: np.ndarray, row: int, col: int, ax: float, ay: floa
         if lower == upper:  # a peak inside the pad (met square on), or a single line on the object (nothing known)
             continue
         inner = -1 if lower else 1
-        if not (0 <= k + 2 * inner < len(ends)) or not math.isfinite(ends[k + 2 * inner]):
-            continue
-        e0, e1, e2 = ends[k], ends[k + inner], ends[k + 2 * inner]
-        if abs(e0 - 2 * e1 + e2) > PLANAR_TOLERANCE_PX:
-            continue
-        steepest = max(steepest, abs(3 * e0 - 4 * e1 + e2) / (2 * CONTACT_STEP_PX))
+        run = [ends[k]]  # the ends from the furthest one inwards, while the lines lie on the object
+        while 0 <= k + len(run) * inner < len(ends) and math.isfinite(ends[k + len(run) * inner]):
+            run.append(ends[k + len(run) * inner])
+        steepest = max(steepest, _face_slope(np.array(run)))
     return steepest
+
+
+def _face_slope(run: np.ndarray) -> float:
+    """The slope across the pad of the face whose ends `run` lists from the pad's first touch inwards (lines
+    CONTACT_STEP_PX apart), 0 when they lie on no one face. Where the first three lie on one line (their second
+    difference under PLANAR_TOLERANCE_PX), the 3-point derivative at the touch: a curved face is met at its slope
+    there. Where they do not, the first four or more may still lie within FIT_TOLERANCE_PX of one fitted line: a flat
+    face whose edge the sensor frays by a pixel or two, met at the line's slope (the steepest such fit)."""
+    if len(run) < 3:
+        return 0.0
+    if abs(run[0] - 2 * run[1] + run[2]) <= PLANAR_TOLERANCE_PX:
+        return abs(3 * run[0] - 4 * run[1] + run[2]) / (2 * CONTACT_STEP_PX)
+    slopes = [0.0]
+    for n in range(4, len(run) + 1):
+        x = np.arange(n, dtype=float)
+        fit = np.polyfit(x, run[:n], 1)
+        if np.abs(np.polyval(fit, x) - run[:n]).max() <= FIT_TOLERANCE_PX:
+            slopes.append(abs(float(fit[0])) / CONTACT_STEP_PX)
+    return max(slopes)
 
 
 def _confirmed(seen: np.ndarray, xs: np.ndarray, ys: np.ndarray, heights: np.ndarray, end_px: float, level: float,

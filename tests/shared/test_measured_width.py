@@ -143,3 +143,33 @@ def test_pads_overhanging_a_box_s_end_or_a_round_rim_meet_them_within_the_fricti
     chord = measure_chord(drum, 116, 150, 0.0, 122.0, PANDA.jaw_reach_m, GAP_PX)  # 6 px inside the rim
     assert chord.length_px == pytest.approx(2 * math.sqrt(40.0**2 - 34.0**2), abs=1.5)
     assert 0.45 < chord.contact_slope < PANDA.friction
+
+
+def frayed_box(seed: int, fray_px: float) -> np.ndarray:
+    """A 100 px box 3 cm high whose right and bottom faces the sensor frays: each face's edge moves by up to
+    `fray_px` every 2 px along it (4 x 4 rays a pixel, as `box_relief`)."""
+    rng = np.random.default_rng(seed)
+    right, bottom = (200 + np.repeat(rng.uniform(-fray_px, fray_px, SIZE // 2 + 1), 2)[:SIZE] for _ in range(2))
+    sub = (np.arange(SIZE * 4) + 0.5) / 4 - 0.5
+    yy, xx = np.meshgrid(sub, sub, indexing="ij")
+    row, col = np.clip(np.rint(yy).astype(int), 0, SIZE - 1), np.clip(np.rint(xx).astype(int), 0, SIZE - 1)
+    inside = (xx >= 100) & (yy >= 100) & (xx <= right[row]) & (yy <= bottom[col])
+    return (inside.reshape(SIZE, 4, SIZE, 4).mean(axis=(1, 3)) * 0.03).astype(np.float32)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_a_slanted_face_whose_edge_the_sensor_frays_by_a_pixel_is_still_oblique(seed):
+    """The closing line at 45 degrees to both faces, as across a lying mug's end in clutter, where such grasps
+    slipped: with the edges frayed, three neighbouring ends no longer lie on one line, and they once read as two
+    parts and slope 0 (3 of these 20); more ends on one fitted line still read the face."""
+    chord = measure_chord(frayed_box(seed, 1.0), 171, 171, math.pi / 4, 122.0, PANDA.jaw_reach_m, GAP_PX)
+    assert chord.contact_slope > PANDA.friction
+
+
+def test_the_ends_read_across_a_lying_mug_s_corner_lie_on_one_slanted_face():
+    """The ends under one pad of a grasp that slipped off a lying mug's corner in an adversarial_dev pile (lines
+    4 px apart, from the first touch inwards): their first three are 2.9 px off one line."""
+    from service.chord import _face_slope
+
+    assert 0.85 < _face_slope(np.array([20.5, 15.8, 14.0, 9.3, 6.1, 1.6])) < 1.0
+    assert _face_slope(np.array([30.0, 30.0, 22.0, 22.0, 14.0])) == 0.0  # two parts, then a third: no one face
