@@ -138,10 +138,10 @@ def _contact_slope(height_m: np.ndarray, row: int, col: int, ax: float, ay: floa
     towards it: the chord's ends are read on lines CONTACT_STEP_PX apart across the pad (a line that starts off the
     object lies beyond its edge, where the pad passes). Where the furthest end lies inside the pad, between two lines
     that end nearer, the face turns through the closing direction there and is met square on (a round side). Where it
-    lies at the pad's end, or at the object's (a corner under the pad, a rim), the face is met at its slope there:
-    the derivative across of the ends at that line, from it and its two inner neighbours, when the three lie on one
-    face (their second difference under PLANAR_TOLERANCE_PX; ends that jump between parts say nothing, as a parallel
-    jaw turns such an object into its grip). A side with a line that never leaves the object says nothing."""
+    lies at the pad's end, or at the object's (a corner under the pad, a rim), the face is met at its slope there,
+    read from the ends from that line inwards when they lie on one face (`_face_slope`; ends that jump between parts
+    say nothing, as a parallel jaw turns such an object into its grip). A side with a line that never leaves the
+    object says nothing."""
     along = np.array([1.0, -1.0])[:, None, None] * steps
     offsets = CONTACT_STEP_PX * np.arange(-int(pad_half_px / CONTACT_STEP_PX), int(pad_half_px / CONTACT_STEP_PX) + 1)
     across = (offsets[:, None] + np.array(CHORD_LINES_PX)[None, :]).ravel()[None, :, None]
