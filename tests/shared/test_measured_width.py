@@ -19,13 +19,22 @@ def box_relief(centre: tuple[float, float], across_px: float, along_px: float, a
                height_m: float = 0.03) -> np.ndarray:
     """Heights above the table of a box whose short side (across_px) lies along the image direction `angle`; each
     pixel is the mean of 4 x 4 rays, as the resampled relief mixes heights at an edge."""
+    ax, ay = math.cos(angle), -math.sin(angle)
+
+    def inside(xx: np.ndarray, yy: np.ndarray) -> np.ndarray:
+        dx, dy = xx - centre[0], yy - centre[1]
+        across, along = dx * ax + dy * ay, -dx * ay + dy * ax
+        return (np.abs(across) <= across_px / 2) & (np.abs(along) <= along_px / 2)
+
+    return ray_relief(inside, height_m)
+
+
+def ray_relief(inside, height_m: float) -> np.ndarray:
+    """Heights of a flat-topped object: each pixel the mean of 4 x 4 rays, each `height_m` where
+    `inside(x, y)` (pixel coordinates of the rays) holds and 0 elsewhere."""
     sub = (np.arange(SIZE * 4) + 0.5) / 4 - 0.5
     yy, xx = np.meshgrid(sub, sub, indexing="ij")
-    ax, ay = math.cos(angle), -math.sin(angle)
-    dx, dy = xx - centre[0], yy - centre[1]
-    across, along = dx * ax + dy * ay, -dx * ay + dy * ax
-    inside = (np.abs(across) <= across_px / 2) & (np.abs(along) <= along_px / 2)
-    return (inside.reshape(SIZE, 4, SIZE, 4).mean(axis=(1, 3)) * height_m).astype(np.float32)
+    return (inside(xx, yy).reshape(SIZE, 4, SIZE, 4).mean(axis=(1, 3)) * height_m).astype(np.float32)
 
 
 def peak_maps(row: int, col: int, angle: float, width_m: float):
@@ -147,14 +156,15 @@ def test_pads_overhanging_a_box_s_end_or_a_round_rim_meet_them_within_the_fricti
 
 def frayed_box(seed: int, fray_px: float) -> np.ndarray:
     """A 100 px box 3 cm high whose right and bottom faces the sensor frays: each face's edge moves by up to
-    `fray_px` every 2 px along it (4 x 4 rays a pixel, as `box_relief`)."""
+    `fray_px` every 2 px along it."""
     rng = np.random.default_rng(seed)
     right, bottom = (200 + np.repeat(rng.uniform(-fray_px, fray_px, SIZE // 2 + 1), 2)[:SIZE] for _ in range(2))
-    sub = (np.arange(SIZE * 4) + 0.5) / 4 - 0.5
-    yy, xx = np.meshgrid(sub, sub, indexing="ij")
-    row, col = np.clip(np.rint(yy).astype(int), 0, SIZE - 1), np.clip(np.rint(xx).astype(int), 0, SIZE - 1)
-    inside = (xx >= 100) & (yy >= 100) & (xx <= right[row]) & (yy <= bottom[col])
-    return (inside.reshape(SIZE, 4, SIZE, 4).mean(axis=(1, 3)) * 0.03).astype(np.float32)
+
+    def inside(xx: np.ndarray, yy: np.ndarray) -> np.ndarray:
+        row, col = np.clip(np.rint(yy).astype(int), 0, SIZE - 1), np.clip(np.rint(xx).astype(int), 0, SIZE - 1)
+        return (xx >= 100) & (yy >= 100) & (xx <= right[row]) & (yy <= bottom[col])
+
+    return ray_relief(inside, 0.03)
 
 
 @pytest.mark.parametrize("seed", range(20))
